@@ -50,16 +50,17 @@ def jig_shape_loads(vehicle: Vehicle, condition=REFERENCE_CONDITION) -> dict:
 
     With eta = 0 the trim is the rigid trim; C_Qi_0 = -(C_Qi_alpha alpha0 + C_Qi_delta3 delta0).
     """
-    zero = {f"C_Q{i}_0": 0.0 for i in (1, 2, 3)}
+    modes = range(1, vehicle.n_modes + 1)
+    zero = {f"C_Q{i}_0": 0.0 for i in modes}
     v0 = vehicle.with_params(zero)
     # rigid trim: make the modes infinitely stiff by zeroing their generalized forces
     stiff = v0.with_params({"modal_force_scale": 1e-12})
     op = Trimmer(build_model(stiff), vehicle.elevator).trim(*condition, check_limits=False)
-    p = dict(zip(PARAMETER_NAMES, vehicle.vector()))
+    p = dict(zip(vehicle.parameter_names, vehicle.vector()))
     alpha, q = op.x[1], 0.0
     out = {}
-    for i in (1, 2, 3):
-        cq = p[f"C_Q{i}_alpha"] * alpha + sum(p[f"C_Q{i}_{s}"] * op.u[j] for j, s in enumerate(SURFACES))
+    for i in modes:
+        cq = p[f"C_Q{i}_alpha"] * alpha + sum(p[f"C_Q{i}_{s}"] * op.u[j] for j, s in enumerate(vehicle.surfaces))
         out[f"C_Q{i}_0"] = -float(cq)
     return out
 
@@ -264,19 +265,20 @@ def static_elastic_coefficients(vehicle: Vehicle, altitude_ft: float, airspeed_f
     qbar = 0.5 * rho * airspeed_fps**2
     V, c = airspeed_fps, p["cbar_ft"]
     K, k = modal_stiffness(p, qbar)
-    def deta(col):   # d eta_s / d x for generalized-force column col (vector of 3)
+    def deta(col):   # d eta_s / d x for generalized-force column col (vector of N modes)
         return np.linalg.solve(K, k * np.asarray(col))
     out = {}
-    xs = {"alpha": [p[f"C_Q{i}_alpha"] for i in (1, 2, 3)],
-          "q": [p[f"C_Q{i}_qV"] / V * 2 * V / c for i in (1, 2, 3)]}
-    for s in SURFACES:
-        xs[s] = [p[f"C_Q{i}_{s}"] for i in (1, 2, 3)]
+    modes = range(1, vehicle.n_modes + 1)
+    xs = {"alpha": [p[f"C_Q{i}_alpha"] for i in modes],
+          "q": [p[f"C_Q{i}_qV"] / V * 2 * V / c for i in modes]}
+    for s in vehicle.surfaces:
+        xs[s] = [p[f"C_Q{i}_{s}"] for i in modes]
     for var, col in xs.items():
         e = deta(col)
         for coef in ("CL", "Cm"):
             base = p[f"{coef}_{var}"]
-            out[f"{coef}_{var}"] = base + sum(p[f"{coef}_eta{i}"] * e[i - 1] for i in (1, 2, 3))
-    for coef in ("CL_alphadot", "Cm_alphadot", "CD_alpha") + tuple(f"CD_{s}" for s in SURFACES):
+            out[f"{coef}_{var}"] = base + sum(p[f"{coef}_eta{i}"] * e[i - 1] for i in modes)
+    for coef in ("CL_alphadot", "Cm_alphadot", "CD_alpha") + tuple(f"CD_{s}" for s in vehicle.surfaces):
         out[coef] = p[coef]
     return out
 

@@ -1,4 +1,11 @@
-"""Nonlinear longitudinal equations of motion of the FFAD: rigid mean-axis body + 3 elastic modes.
+"""Nonlinear longitudinal equations of motion of the FFAD family: rigid mean-axis body + N elastic modes.
+
+The layout (number of elastic modes, the named symmetric surface pairs, the accelerometer
+stations) comes from the vehicle (:class:`Layout`, :func:`layout_of`); the tables below are
+written for the FFAD (3 modes, ``delta1..4``), whose names and order are the module constants
+(:data:`STATE_NAMES`, :data:`INPUT_NAMES`, :data:`OUTPUT_NAMES`).  For N modes the states are
+``V, alpha, theta, q, eta1..N, etadot1..N, h`` and the inputs the vehicle's surfaces, then
+``thrust_coef``.
 
 Everything here is a pure function of CasADi expressions; :func:`build_model` wraps them in
 ``casadi.Function`` objects with named inputs and outputs.  Units: ft, slug, lbf, s, rad
@@ -98,33 +105,119 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import functools
+
 import casadi as ca
 
 from ffad_opt import atmosphere
 from ffad_opt.units import G0_FPS2, LB_IN2_TO_SLUG_FT2
-from ffad_opt.vehicle import N_MODES, PARAMETER_NAMES, STATIONS, SURFACES, Vehicle
+from ffad_opt.vehicle import N_MODES, PARAMETER_NAMES, STATIONS, SURFACES, Vehicle, parameter_names
 
-STATE_NAMES = ("V", "alpha", "theta", "q", "eta1", "eta2", "eta3", "etadot1", "etadot2", "etadot3", "h")
-STATE_UNITS = ("ft/s", "rad", "rad", "rad/s", "-", "-", "-", "1/s", "1/s", "1/s", "ft")
-INPUT_NAMES = SURFACES + ("thrust_coef",)
-INPUT_UNITS = ("rad",) * 4 + ("-",)
-ACCEL_OUTPUTS = tuple(f"accel_{s}" for s in STATIONS)
-OUTPUT_NAMES = ("airspeed", "alpha", "theta", "q", "az", "nz", "h", "thrust", "drag", "eta1", "eta2", "eta3",
-                "theta_cg", "q_cg", "a_plunge", "a_plunge_cg") + ACCEL_OUTPUTS
-OUTPUT_UNITS = ("ft/s", "rad", "rad", "rad/s", "ft/s^2", "g", "ft", "lbf", "lbf", "-", "-", "-", "rad", "rad/s",
-                "ft/s^2", "ft/s^2") + ("ft/s^2",) * len(STATIONS)
+
+@dataclass(frozen=True)
+class Layout:
+    """The signal names of one vehicle layout: ``n_modes`` elastic modes, the named symmetric
+    surface pairs ``surfaces`` (inputs, in order) and the accelerometer ``stations``.  Indices:
+    states ``V alpha theta q`` (0-3), ``eta1..N`` (4..3+N), ``etadot1..N``, ``h`` (last)."""
+
+    n_modes: int = N_MODES
+    surfaces: tuple = SURFACES
+    stations: tuple = STATIONS
+
+    @property
+    def eta_names(self) -> tuple:
+        return tuple(f"eta{i}" for i in range(1, self.n_modes + 1))
+
+    @property
+    def etadot_names(self) -> tuple:
+        return tuple(f"etadot{i}" for i in range(1, self.n_modes + 1))
+
+    @property
+    def state_names(self) -> tuple:
+        return ("V", "alpha", "theta", "q") + self.eta_names + self.etadot_names + ("h",)
+
+    @property
+    def state_units(self) -> tuple:
+        return ("ft/s", "rad", "rad", "rad/s") + ("-",) * self.n_modes + ("1/s",) * self.n_modes + ("ft",)
+
+    @property
+    def input_names(self) -> tuple:
+        return self.surfaces + ("thrust_coef",)
+
+    @property
+    def input_units(self) -> tuple:
+        return ("rad",) * len(self.surfaces) + ("-",)
+
+    @property
+    def accel_outputs(self) -> tuple:
+        return tuple(f"accel_{s}" for s in self.stations)
+
+    @property
+    def output_names(self) -> tuple:
+        return (("airspeed", "alpha", "theta", "q", "az", "nz", "h", "thrust", "drag") + self.eta_names
+                + ("theta_cg", "q_cg", "a_plunge", "a_plunge_cg") + self.accel_outputs)
+
+    @property
+    def output_units(self) -> tuple:
+        return (("ft/s", "rad", "rad", "rad/s", "ft/s^2", "g", "ft", "lbf", "lbf") + ("-",) * self.n_modes
+                + ("rad", "rad/s", "ft/s^2", "ft/s^2") + ("ft/s^2",) * len(self.stations))
+
+    @property
+    def parameter_names(self) -> tuple:
+        return parameter_names(self.n_modes, self.surfaces, self.stations)
+
+    @property
+    def nx(self) -> int:
+        return 5 + 2 * self.n_modes
+
+    @property
+    def nu(self) -> int:
+        return len(self.surfaces) + 1
+
+    @property
+    def thrust_index(self) -> int:
+        """Index of ``thrust_coef`` in the input vector (after the surfaces)."""
+        return len(self.surfaces)
+
+    @property
+    def h_index(self) -> int:
+        return 4 + 2 * self.n_modes
+
+
+FFAD_LAYOUT = Layout()
+
+
+def layout_of(vehicle: Vehicle) -> Layout:
+    """The layout of ``vehicle`` (its ``n_modes``, ``surfaces``, ``stations``)."""
+    return Layout(vehicle.n_modes, tuple(vehicle.surfaces), tuple(vehicle.stations))
+
+
+STATE_NAMES = FFAD_LAYOUT.state_names
+STATE_UNITS = FFAD_LAYOUT.state_units
+INPUT_NAMES = FFAD_LAYOUT.input_names
+INPUT_UNITS = FFAD_LAYOUT.input_units
+ACCEL_OUTPUTS = FFAD_LAYOUT.accel_outputs
+OUTPUT_NAMES = FFAD_LAYOUT.output_names
+OUTPUT_UNITS = FFAD_LAYOUT.output_units
 NX, NU = len(STATE_NAMES), len(INPUT_NAMES)
 
 
+@functools.lru_cache(maxsize=32)
+def _index_of(names: tuple) -> dict:
+    return {n: i for i, n in enumerate(names)}
+
+
 class P:
-    """Named access to a parameter vector ``p`` (CasADi or numeric) in PARAMETER_NAMES order."""
+    """Named access to a parameter vector ``p`` (CasADi or numeric) in the order ``names``
+    (a vehicle's :attr:`~ffad_opt.vehicle.Vehicle.parameter_names`; the FFAD's by default)."""
 
-    _index = {n: i for i, n in enumerate(PARAMETER_NAMES)}
-
-    def __init__(self, p):
+    def __init__(self, p, names: tuple = PARAMETER_NAMES):
         self._p = p
+        self._index = _index_of(tuple(names))
 
     def __getattr__(self, name):
+        if name.startswith("_"):
+            raise AttributeError(name)
         return self._p[self._index[name]]
 
     def __getitem__(self, name):
@@ -138,16 +231,17 @@ def mass_properties(p: P):
     return m, iyy
 
 
-def aero_coefficients(x, u, p: P, alphadot, alpha_g=0):
-    """CL, CD, Cm and the modal coefficients CQ (list of 3) at state x, input u, given alphadot.
+def aero_coefficients(x, u, p: P, alphadot, alpha_g=0, layout: Layout = FFAD_LAYOUT):
+    """CL, CD, Cm and the modal coefficients CQ (list of N) at state x, input u, given alphadot.
 
     ``alpha_g`` (rad): gust angle of attack, added to alpha in every coefficient (module doc)."""
+    N_MODES, SURFACES = layout.n_modes, layout.surfaces  # noqa: N806 (this vehicle's layout)
     V, alpha, q = x[0], x[1], x[3]
     if not _is_zero(alpha_g):
         alpha = alpha + alpha_g
     eta = [x[4 + i] for i in range(N_MODES)]
     etadot = [x[4 + N_MODES + i] for i in range(N_MODES)]
-    d = [u[j] for j in range(4)]
+    d = [u[j] for j in range(len(SURFACES))]
     c2v = p.cbar_ft / (2 * V)
     cl = p.CL0 + p.CL_alpha * alpha + p.CL_q * q * c2v + p.CL_alphadot * alphadot * c2v
     cm = p.Cm0 + p.Cm_alpha * alpha + p.Cm_q * q * c2v + p.Cm_alphadot * alphadot * c2v
@@ -175,18 +269,21 @@ def _is_zero(value) -> bool:
     return isinstance(value, (int, float)) and not isinstance(value, bool) and value == 0
 
 
-def thrust_lbf(u, qbar, p: P, thrust_model: str):
+def thrust_lbf(u, qbar, p: P, thrust_model: str, layout: Layout = FFAD_LAYOUT):
     if thrust_model == "constant-thrust-coefficient":
-        return u[4] * qbar * p.S_ft2
-    return u[4]
+        return u[layout.thrust_index] * qbar * p.S_ft2
+    return u[layout.thrust_index]
 
 
-def dynamics(x, u, p_vec, thrust_model: str = "constant-thrust-coefficient", alpha_g=0):
+def dynamics(x, u, p_vec, thrust_model: str = "constant-thrust-coefficient", alpha_g=0,
+             layout: Layout = FFAD_LAYOUT):
     """State derivative xdot = f(x, u, p) and a dict of intermediate quantities (all CasADi).
 
-    ``alpha_g`` (rad): gust angle of attack in the aerodynamic coefficients only (module doc)."""
-    p = P(p_vec)
-    V, alpha, theta, q, h = x[0], x[1], x[2], x[3], x[10]
+    ``alpha_g`` (rad): gust angle of attack in the aerodynamic coefficients only (module doc).
+    ``layout``: the vehicle's modes, surfaces and stations (:func:`layout_of`)."""
+    N_MODES = layout.n_modes  # noqa: N806
+    p = P(p_vec, layout.parameter_names)
+    V, alpha, theta, q, h = x[0], x[1], x[2], x[3], x[layout.h_index]
     eta = [x[4 + i] for i in range(N_MODES)]
     etadot = [x[4 + N_MODES + i] for i in range(N_MODES)]
     m, iyy = mass_properties(p)
@@ -195,15 +292,15 @@ def dynamics(x, u, p_vec, thrust_model: str = "constant-thrust-coefficient", alp
     qbar = 0.5 * rho * V**2
     S, c = p.S_ft2, p.cbar_ft
     eps = p.thrust_incidence_deg * ca.pi / 180
-    T = thrust_lbf(u, qbar, p, thrust_model)
+    T = thrust_lbf(u, qbar, p, thrust_model, layout)
     gamma = theta - alpha
     # Lift and moment without the alphadot terms, then the alphadot terms (linear in alphadot).
-    cl0, cd, cm0, _ = aero_coefficients(x, u, p, 0, alpha_g)
+    cl0, cd, cm0, _ = aero_coefficients(x, u, p, 0, alpha_g, layout)
     c2v = c / (2 * V)
     # m V adot = -T sin(a+eps) - qbar S (cl0 + CL_alphadot c2v adot) + m g cos(gamma) + m V q
     alphadot = (-T * ca.sin(alpha + eps) - qbar * S * cl0 + m * g * ca.cos(gamma) + m * V * q) / (
         m * V + qbar * S * p.CL_alphadot * c2v)
-    cl, cd, cm, cq = aero_coefficients(x, u, p, alphadot, alpha_g)
+    cl, cd, cm, cq = aero_coefficients(x, u, p, alphadot, alpha_g, layout)
     L, D, M = qbar * S * cl, qbar * S * cd, qbar * S * c * cm
     Vdot = (T * ca.cos(alpha + eps) - D - m * g * ca.sin(gamma)) / m
     qdot = (M + p.thrust_offset_z_ft * T * ca.cos(eps)) / iyy
@@ -220,24 +317,27 @@ def dynamics(x, u, p_vec, thrust_model: str = "constant-thrust-coefficient", alp
     return xdot, extra
 
 
-def outputs(x, u, p_vec, thrust_model: str = "constant-thrust-coefficient", xdot=None, alpha_g=0):
-    """The output vector y (OUTPUT_NAMES).  ``xdot``: use this state derivative in the outputs
-    that depend on it (alphadot, pitch and modal accelerations) instead of f(x, u), e.g. a symbol,
-    to differentiate y with respect to the state derivative (ffad_opt.linearize).  ``alpha_g``:
-    gust angle of attack (rad, module doc)."""
-    xdot_f, e = dynamics(x, u, p_vec, thrust_model, alpha_g)
+def outputs(x, u, p_vec, thrust_model: str = "constant-thrust-coefficient", xdot=None, alpha_g=0,
+            layout: Layout = FFAD_LAYOUT):
+    """The output vector y (the layout's ``output_names``).  ``xdot``: use this state derivative
+    in the outputs that depend on it (alphadot, pitch and modal accelerations) instead of f(x, u),
+    e.g. a symbol, to differentiate y with respect to the state derivative (ffad_opt.linearize).
+    ``alpha_g``: gust angle of attack (rad, module doc)."""
+    n = layout.n_modes
+    xdot_f, e = dynamics(x, u, p_vec, thrust_model, alpha_g, layout)
     xdot = xdot_f if xdot is None else xdot
-    p = P(p_vec)
+    p = P(p_vec, layout.parameter_names)
     a_plunge = x[0] * (xdot[1] - x[3])
-    a_plunge_cg = a_plunge + sum(p[f"deflection_cg{i}"] * xdot[6 + i] for i in range(1, N_MODES + 1))
-    theta_cg = x[2] + sum(p[f"slope_cg{i}"] * x[3 + i] for i in range(1, N_MODES + 1))
-    q_cg = x[3] + sum(p[f"slope_cg{i}"] * x[6 + i] for i in range(1, N_MODES + 1))
+    # x[3 + i]: eta_i, x[3 + n + i]: etadot_i, xdot[3 + n + i]: etaddot_i (i = 1..n)
+    a_plunge_cg = a_plunge + sum(p[f"deflection_cg{i}"] * xdot[3 + n + i] for i in range(1, n + 1))
+    theta_cg = x[2] + sum(p[f"slope_cg{i}"] * x[3 + i] for i in range(1, n + 1))
+    q_cg = x[3] + sum(p[f"slope_cg{i}"] * x[3 + n + i] for i in range(1, n + 1))
     # structural accelerometers: z specific force at each station (module doc)
     accel = [e["az"] + p[f"accel_{s}_x_aft_ft"] * xdot[3]
-             + sum(p[f"accel_{s}_deflection{i}"] * xdot[6 + i] for i in range(1, N_MODES + 1))
-             for s in STATIONS]
-    return ca.vertcat(x[0], x[1], x[2], x[3], e["az"], -e["az"] / G0_FPS2, x[10], e["T"], e["D"],
-                      x[4], x[5], x[6], theta_cg, q_cg, a_plunge, a_plunge_cg, *accel)
+             + sum(p[f"accel_{s}_deflection{i}"] * xdot[3 + n + i] for i in range(1, n + 1))
+             for s in layout.stations]
+    return ca.vertcat(x[0], x[1], x[2], x[3], e["az"], -e["az"] / G0_FPS2, x[layout.h_index], e["T"], e["D"],
+                      *[x[4 + i] for i in range(n)], theta_cg, q_cg, a_plunge, a_plunge_cg, *accel)
 
 
 @dataclass(frozen=True)
@@ -254,29 +354,34 @@ class Model:
     p0: ca.DM
 
     @property
+    def layout(self) -> Layout:
+        return layout_of(self.vehicle)
+
+    @property
     def state_names(self):
-        return STATE_NAMES
+        return self.layout.state_names
 
     @property
     def input_names(self):
-        return INPUT_NAMES
+        return self.layout.input_names
 
     @property
     def output_names(self):
-        return OUTPUT_NAMES
+        return self.layout.output_names
 
 
 def build_gust_functions(vehicle: Vehicle) -> tuple[ca.Function, ca.Function]:
     """``f(x, u, p, w_g) -> xdot`` and ``g(x, u, p, w_g) -> y`` with a vertical gust ``w_g``
     (ft/s, positive up) entering as ``alpha_g = w_g / V`` (module doc).  ``w_g = 0`` gives the
     values of :func:`build_model`'s ``f`` and ``g``."""
-    x = ca.SX.sym("x", NX)
-    u = ca.SX.sym("u", NU)
-    p = ca.SX.sym("p", len(PARAMETER_NAMES))
+    lay = layout_of(vehicle)
+    x = ca.SX.sym("x", lay.nx)
+    u = ca.SX.sym("u", lay.nu)
+    p = ca.SX.sym("p", len(lay.parameter_names))
     wg = ca.SX.sym("w_g")
     ag = wg / x[0]
-    xdot, _ = dynamics(x, u, p, vehicle.thrust_model, ag)
-    y = outputs(x, u, p, vehicle.thrust_model, alpha_g=ag)
+    xdot, _ = dynamics(x, u, p, vehicle.thrust_model, ag, lay)
+    y = outputs(x, u, p, vehicle.thrust_model, alpha_g=ag, layout=lay)
     f = ca.Function("ffad_f_gust", [x, u, p, wg], [xdot], ["x", "u", "p", "w_g"], ["xdot"])
     g = ca.Function("ffad_g_gust", [x, u, p, wg], [y], ["x", "u", "p", "w_g"], ["y"])
     return f, g
@@ -284,11 +389,12 @@ def build_gust_functions(vehicle: Vehicle) -> tuple[ca.Function, ca.Function]:
 
 def build_model(vehicle: Vehicle) -> Model:
     """Build the CasADi functions (SX, expanded) for ``vehicle``."""
-    x = ca.SX.sym("x", NX)
-    u = ca.SX.sym("u", NU)
-    p = ca.SX.sym("p", len(PARAMETER_NAMES))
-    xdot, _ = dynamics(x, u, p, vehicle.thrust_model)
-    y = outputs(x, u, p, vehicle.thrust_model)
+    lay = layout_of(vehicle)
+    x = ca.SX.sym("x", lay.nx)
+    u = ca.SX.sym("u", lay.nu)
+    p = ca.SX.sym("p", len(lay.parameter_names))
+    xdot, _ = dynamics(x, u, p, vehicle.thrust_model, layout=lay)
+    y = outputs(x, u, p, vehicle.thrust_model, layout=lay)
     f = ca.Function("ffad_f", [x, u, p], [xdot], ["x", "u", "p"], ["xdot"])
     g = ca.Function("ffad_g", [x, u, p], [y], ["x", "u", "p"], ["y"])
     return Model(vehicle=vehicle, f=f, g=g, p0=ca.DM(vehicle.vector()))

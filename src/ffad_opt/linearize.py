@@ -3,7 +3,9 @@
 The result is the paper's Eqn 7 form: states ``u, alpha, theta, q, eta1..3, etadot1..3``
 (``u`` = airspeed perturbation in ft/s), inputs ``delta1..4`` (rad) and ``thrust_coef``, and
 outputs ``u, alpha, theta, q, az, nz, theta_cg, q_cg, a_plunge, a_plunge_cg`` (perturbations;
-the ``_cg`` ones measured on the structure at the cg, Eqn 8).  The altitude state of the nonlinear
+the ``_cg`` ones measured on the structure at the cg, Eqn 8).  Another vehicle of the family has
+its own modes and surfaces (``eta1..N``, its surface names; :func:`paper_states`) and adds its
+accelerometer outputs ``accel_<station>`` (:func:`linear_outputs`; the FFAD keeps the ten).  The altitude state of the nonlinear
 model is dropped (its only effect, the density gradient, is outside the paper's model); pass
 ``keep_altitude=True`` to keep it.
 
@@ -18,14 +20,41 @@ from dataclasses import dataclass, field
 import casadi as ca
 import numpy as np
 
-from ffad_opt.eom import INPUT_NAMES, INPUT_UNITS, NX, OUTPUT_NAMES, STATE_NAMES, Model, outputs
+from ffad_opt.eom import FFAD_LAYOUT, Layout, Model, outputs
 from ffad_opt.trim import OperatingPoint, Trimmer
 
 PAPER_STATES = ("u", "alpha", "theta", "q", "eta1", "eta2", "eta3", "etadot1", "etadot2", "etadot3")
 PAPER_STATE_UNITS = ("ft/s", "rad", "rad", "rad/s", "-", "-", "-", "1/s", "1/s", "1/s")
 LINEAR_OUTPUTS = ("u", "alpha", "theta", "q", "az", "nz", "theta_cg", "q_cg", "a_plunge", "a_plunge_cg")
 LINEAR_OUTPUT_UNITS = ("ft/s", "rad", "rad", "rad/s", "ft/s^2", "g", "rad", "rad/s", "ft/s^2", "ft/s^2")
-_OUT_INDEX = [OUTPUT_NAMES.index(n) for n in ("airspeed",) + LINEAR_OUTPUTS[1:]]
+
+
+def paper_states(layout: Layout = FFAD_LAYOUT) -> tuple:
+    """Linear states of a layout: ``u, alpha, theta, q, eta1..N, etadot1..N`` (:data:`PAPER_STATES`
+    for the FFAD)."""
+    return ("u", "alpha", "theta", "q") + layout.eta_names + layout.etadot_names
+
+
+def paper_state_units(layout: Layout = FFAD_LAYOUT) -> tuple:
+    return layout.state_units[:-1]
+
+
+def linear_outputs(layout: Layout = FFAD_LAYOUT) -> tuple:
+    """Linear outputs: :data:`LINEAR_OUTPUTS` and, for a vehicle whose accelerometer stations are
+    not the FFAD's, its ``accel_<station>`` outputs (the FFAD's linear model keeps its ten)."""
+    return LINEAR_OUTPUTS + (() if layout.stations == FFAD_LAYOUT.stations else layout.accel_outputs)
+
+
+def linear_output_units(layout: Layout = FFAD_LAYOUT) -> tuple:
+    return LINEAR_OUTPUT_UNITS + ("ft/s^2",) * (len(linear_outputs(layout)) - len(LINEAR_OUTPUTS))
+
+
+def _out_index(layout: Layout) -> list:
+    names = layout.output_names
+    return [names.index(n) for n in ("airspeed",) + linear_outputs(layout)[1:]]
+
+
+_OUT_INDEX = _out_index(FFAD_LAYOUT)
 
 
 @dataclass(frozen=True)
@@ -87,8 +116,10 @@ class Linearizer:
     def __init__(self, model: Model, trimmer: Trimmer | None = None):
         self.model = model
         self.trimmer = trimmer or Trimmer(model, model.vehicle.elevator)
+        lay = self.layout = model.layout
+        NX = self.nx = lay.nx  # noqa: N806
         x = ca.SX.sym("x", NX)
-        u = ca.SX.sym("u", len(INPUT_NAMES))
+        u = ca.SX.sym("u", lay.nu)
         p = ca.SX.sym("p", model.p0.numel())
         f = model.f(x, u, p)
         g = model.g(x, u, p)
@@ -97,20 +128,23 @@ class Linearizer:
                                ["x", "u", "p"], ["A", "B", "C", "D"])
         xd = ca.SX.sym("xdot", NX)
         self._rate_jac = ca.Function("ffad_dy_dxdot", [x, u, p],
-                                     [ca.jacobian(outputs(x, u, p, model.vehicle.thrust_model, xdot=xd), xd)],
+                                     [ca.jacobian(outputs(x, u, p, model.vehicle.thrust_model, xdot=xd,
+                                                          layout=lay), xd)],
                                      ["x", "u", "p"], ["F"])
 
     def linearize(self, op: OperatingPoint, keep_altitude: bool = False) -> LinearModel:
         A, B, C, D = (np.array(m) for m in self.jac(op.x, op.u, op.p))
         F = np.array(self._rate_jac(op.x, op.u, op.p))
+        lay, NX = self.layout, self.nx  # noqa: N806
         keep = list(range(NX)) if keep_altitude else list(range(NX - 1))
-        states = PAPER_STATES + (("h",) if keep_altitude else ())
-        units = PAPER_STATE_UNITS + (("ft",) if keep_altitude else ())
+        states = paper_states(lay) + (("h",) if keep_altitude else ())
+        units = paper_state_units(lay) + (("ft",) if keep_altitude else ())
+        oi = _out_index(lay)
         return LinearModel(
-            A=A[np.ix_(keep, keep)], B=B[keep, :], C=C[np.ix_(_OUT_INDEX, keep)], D=D[_OUT_INDEX, :],
-            states=states, inputs=INPUT_NAMES, outputs=LINEAR_OUTPUTS, state_units=units,
-            input_units=INPUT_UNITS, output_units=LINEAR_OUTPUT_UNITS,
-            rate_feedthrough=F[np.ix_(_OUT_INDEX, keep)],
+            A=A[np.ix_(keep, keep)], B=B[keep, :], C=C[np.ix_(oi, keep)], D=D[oi, :],
+            states=states, inputs=lay.input_names, outputs=linear_outputs(lay), state_units=units,
+            input_units=lay.input_units, output_units=linear_output_units(lay),
+            rate_feedthrough=F[np.ix_(oi, keep)],
             description=f"{op.vehicle} full-order, {op.altitude_ft:g} ft, {op.airspeed_fps:g} ft/s"
                         + (f", gamma {np.degrees(op.gamma_rad):g} deg" if op.gamma_rad else ""),
             condition={"vehicle": op.vehicle, "altitude_ft": op.altitude_ft, "airspeed_fps": op.airspeed_fps,
@@ -126,16 +160,17 @@ class Linearizer:
         from ffad_opt.trim import lift_balance_guess
 
         tr = self.trimmer
+        NX = self.nx  # noqa: N806
         cond = ca.vertcat(V, h, 0)
-        fixed = ca.MX.zeros(4)
-        z_guess = ca.vertcat(*lift_balance_guess(V, h, p))
+        fixed = ca.MX.zeros(len(self.layout.surfaces))
+        z_guess = ca.vertcat(*lift_balance_guess(V, h, p, self.layout))
         z = tr.root_function()(z_guess, ca.vertcat(cond, fixed, p))
         x, u = tr.state_input_function()(z, cond, fixed)
         A, B = self.jac(x, u, p)[:2]
         return A[: NX - 1, : NX - 1], B[: NX - 1, :]
 
     def a_of_v(self) -> ca.Function:
-        """CasADi Function ``(V, h, p) -> A`` (10x10 paper form) with the level trim solved inside.
+        """CasADi Function ``(V, h, p) -> A`` (paper form, 10x10 for the FFAD) with the level trim solved inside.
 
         Differentiable in V, h and p (implicit-function derivatives of the root-finder).
         """

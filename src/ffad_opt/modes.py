@@ -43,17 +43,18 @@ def _energy(entry, states, names):
 
 def _name(out, lm: LinearModel):
     states = lm.states
+    # the model's elastic modes (1 when all are truncated: no elastic energy, never chosen)
+    nums = tuple(int(s[3:]) for s in states if s.startswith("eta") and s[3:].isdigit()) or (1,)
     rigid = [m for m in out if m["oscillatory"]]
     for m in out:
         m["name"] = "real root"
     for m in rigid:
         e_rigid = _energy(m, states, ("u", "alpha", "theta", "q"))
-        elastic = {i: _energy(m, states, (f"eta{i}", f"etadot{i}")) for i in (1, 2, 3)}
         # scale rates by frequency so that eta and etadot count alike
         elastic = {i: sum(abs(complex(*m["eigenvector"][s])) ** 2 / (m["frequency_radps"] ** 2 if s.startswith("etadot") else 1.0)
-                          for s in (f"eta{i}", f"etadot{i}") if s in states) for i in (1, 2, 3)}
+                          for s in (f"eta{i}", f"etadot{i}") if s in states) for i in nums}
         best = max(elastic, key=elastic.get)
-        if elastic[best] * m["frequency_radps"] ** 2 > e_rigid and any(f"eta{i}" in states for i in (1, 2, 3)):
+        if elastic[best] * m["frequency_radps"] ** 2 > e_rigid and any(f"eta{i}" in states for i in nums):
             m["name"] = f"AE mode {best}"
         elif abs(complex(*m["eigenvector"].get("u", [0, 0]))) >= 0.99 and m["frequency_radps"] < 3:
             m["name"] = "phugoid"

@@ -16,7 +16,8 @@
   paper's static-elastic ("in-flight shape") rigid-body model, Eqn 14 and Table 7.
 
 Both act on any :class:`~ffad_opt.linearize.LinearModel` whose states are named ``eta<i>`` /
-``etadot<i>``; a mode number outside 1..3 or in both sets is an ``InputError``.
+``etadot<i>`` (any number of modes; 1..3 for the FFAD); a mode number not in the model or in
+both sets is an ``InputError``.
 """
 from __future__ import annotations
 
@@ -30,8 +31,11 @@ from ffad_opt.linearize import LinearModel
 MODE_NUMBERS = (1, 2, 3)
 
 
-def parse_modes(text, option: str = "--modes") -> tuple[int, ...]:
-    """``"2,3"`` -> (2, 3).  Accepts ints 1..3 (also ``eta2``); anything else is an InputError."""
+def parse_modes(text, option: str = "--modes", n_modes: int = len(MODE_NUMBERS)) -> tuple[int, ...]:
+    """``"2,3"`` -> (2, 3).  Accepts ints 1..n_modes (also ``eta2``; the vehicle's mode count,
+    3 for the FFAD); anything else is an InputError."""
+    known = tuple(range(1, n_modes + 1))
+    listed = ", ".join(map(str, known))
     if text is None:
         return ()
     if isinstance(text, (list, tuple)):
@@ -48,20 +52,25 @@ def parse_modes(text, option: str = "--modes") -> tuple[int, ...]:
         try:
             i = int(s)
         except ValueError:
-            raise InputError(f"{option} {text!r}: {t!r} is not a mode number (modes are 1, 2, 3)") from None
-        if i not in MODE_NUMBERS:
-            raise InputError(f"{option} {text!r}: unknown mode {i} (modes are 1, 2, 3)")
+            raise InputError(f"{option} {text!r}: {t!r} is not a mode number (modes are {listed})") from None
+        if i not in known:
+            raise InputError(f"{option} {text!r}: unknown mode {i} (modes are {listed})")
         if i in out:
             raise InputError(f"{option} {text!r}: mode {i} given twice")
         out.append(i)
     return tuple(sorted(out))
 
 
+def model_modes(lm: LinearModel) -> tuple[int, ...]:
+    """The elastic mode numbers whose states ``eta<i>`` are in the model."""
+    return tuple(int(s[3:]) for s in lm.states if s.startswith("eta") and s[3:].isdigit())
+
+
 def _mode_states(lm: LinearModel, modes) -> list[int]:
     idx = []
     for i in modes:
-        if i not in MODE_NUMBERS:
-            raise InputError(f"mode number {i!r} is outside 1..3")
+        if not isinstance(i, int) or isinstance(i, bool) or i < 1:
+            raise InputError(f"mode number {i!r} is not a positive integer")
         for name in (f"eta{i}", f"etadot{i}"):
             if name not in lm.states:
                 raise InputError(f"mode {i} is not in this model (states: {', '.join(lm.states)})")
@@ -128,8 +137,9 @@ def rigid(lm: LinearModel) -> LinearModel:
     The modes are frozen at their trim deflection: no elastic states, no modal accelerations,
     so the structure-mounted outputs equal the mean-axis ones (``theta_cg = theta``,
     ``q_cg = q``, ``a_plunge_cg = a_plunge``)."""
-    out = truncate(lm, MODE_NUMBERS)
-    desc = out.description.replace(", modes 1,2,3 truncated", "").replace("full-order", "rigid (Eqn 1 form)")
+    all_modes = model_modes(lm)
+    out = truncate(lm, all_modes)
+    desc = out.description.replace(f", modes {_txt(all_modes)} truncated", "").replace("full-order", "rigid (Eqn 1 form)")
     return replace(out, description=desc)
 
 

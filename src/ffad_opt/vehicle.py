@@ -7,8 +7,13 @@ paper's table or equation, or says "assumed" and why.  A file that ``extends`` a
 inherits its parameters and may override some of them; it may also carry a free-form
 ``[calibration]`` table (the record of how overridden values were fitted).
 
-The schema (the set of parameter names) is :data:`PARAMETER_NAMES`; an unknown or missing
-name is a :class:`~ffad_opt.errors.VehicleDataError` naming the file and the field.
+The ``[vehicle]`` table may also declare the vehicle's layout (defaults: the FFAD's):
+``modes = N`` (elastic modes, N >= 1), ``surfaces = ["delta1", ...]`` (named symmetric surface
+pairs, the model's inputs in that order), ``stations = ["cb_fwd", ...]`` (accelerometer
+stations with modal data) and ``mode_names`` (the modes' names, e.g. "1st bending").  The schema (the set of parameter names) follows the layout:
+:func:`parameter_names`; :data:`PARAMETER_NAMES` is the FFAD's (3 modes, ``delta1..4``, four
+stations).  An unknown or missing name is a :class:`~ffad_opt.errors.VehicleDataError` naming
+the file and the field.
 Units are the model's: ft, slug, lbf, s, rad, except where the name says otherwise
 (``weight_lbf``, ``Iyy_lbin2``, ``xcg_in``, ``thrust_incidence_deg``).
 """
@@ -35,58 +40,98 @@ and ``accel_<station>_deflection1..3`` (ft per unit eta_i, positive down).  The 
 THRUST_MODELS = ("constant-thrust-coefficient", "constant-thrust")
 
 
-def _schema() -> tuple[str, ...]:
+def parameter_names(n_modes: int = N_MODES, surfaces: tuple = SURFACES, stations: tuple = STATIONS) -> tuple[str, ...]:
+    """The parameter names of a vehicle with ``n_modes`` elastic modes, these surface pairs and
+    accelerometer stations (``CD_deltasq<k>``: k = 1..len(surfaces), in surface order)."""
+    return _schema(n_modes, tuple(surfaces), tuple(stations))
+
+
+def _schema(n: int = N_MODES, surfaces: tuple = SURFACES, stations: tuple = STATIONS) -> tuple[str, ...]:
     names = ["weight_lbf", "Iyy_lbin2", "xcg_in", "S_ft2", "b_ft", "cbar_ft", "AR",
              "CL0", "CL_alpha", "Cm_alpha", "CL_q", "Cm_q", "CL_alphadot", "Cm_alphadot", "Cm0"]
-    for s in SURFACES:
+    for s in surfaces:
         names += [f"CL_{s}", f"Cm_{s}"]
     names += ["CD0", "CD_alpha"]
-    names += [f"CD_{s}" for s in SURFACES]
-    names += [f"CD_deltasq{k}" for k in range(1, 5)]
+    names += [f"CD_{s}" for s in surfaces]
+    names += [f"CD_deltasq{k}" for k in range(1, len(surfaces) + 1)]
     names += ["thrust_incidence_deg", "thrust_offset_z_ft"]
-    for i in range(1, N_MODES + 1):
+    for i in range(1, n + 1):
         names += [f"omega{i}", f"zeta{i}", f"M{i}"]
-    for i in range(1, N_MODES + 1):
+    for i in range(1, n + 1):
         names += [f"CL_eta{i}", f"CL_etadotV{i}", f"Cm_eta{i}", f"Cm_etadotV{i}",
                   f"C_Q{i}_0", f"C_Q{i}_alpha", f"C_Q{i}_qV"]
-        names += [f"C_Q{i}_{s}" for s in SURFACES]
-        names += [f"C_Q{i}_eta{j}" for j in range(1, N_MODES + 1)]
-        names += [f"C_Q{i}_etadotV{j}" for j in range(1, N_MODES + 1)]
-    names += [f"slope_cg{i}" for i in range(1, N_MODES + 1)]
-    names += [f"deflection_cg{i}" for i in range(1, N_MODES + 1)]
+        names += [f"C_Q{i}_{s}" for s in surfaces]
+        names += [f"C_Q{i}_eta{j}" for j in range(1, n + 1)]
+        names += [f"C_Q{i}_etadotV{j}" for j in range(1, n + 1)]
+    names += [f"slope_cg{i}" for i in range(1, n + 1)]
+    names += [f"deflection_cg{i}" for i in range(1, n + 1)]
     names += ["alpha_max_deg", "delta_max_deg", "CT_max"]
     names += ["mass_scale", "inertia_scale", "modal_force_scale"]
-    for s in STATIONS:
+    for s in stations:
         names += [f"accel_{s}_x_aft_ft", f"accel_{s}_y_ft"]
-        names += [f"accel_{s}_deflection{i}" for i in range(1, N_MODES + 1)]
+        names += [f"accel_{s}_deflection{i}" for i in range(1, n + 1)]
     return tuple(names)
 
 
 PARAMETER_NAMES: tuple[str, ...] = _schema()
-_POSITIVE = {"weight_lbf", "Iyy_lbin2", "S_ft2", "b_ft", "cbar_ft", "mass_scale", "inertia_scale",
-             "modal_force_scale", "alpha_max_deg", "delta_max_deg", "CT_max"} | {f"omega{i}" for i in range(1, 4)} | {f"M{i}" for i in range(1, 4)}
-_VEHICLE_KEYS = {"name", "description", "reference", "elevator", "thrust_model", "extends"}
+_POSITIVE_FIXED = {"weight_lbf", "Iyy_lbin2", "S_ft2", "b_ft", "cbar_ft", "mass_scale", "inertia_scale",
+                   "modal_force_scale", "alpha_max_deg", "delta_max_deg", "CT_max"}
+_VEHICLE_KEYS = {"name", "description", "reference", "elevator", "thrust_model", "extends",
+                 "modes", "surfaces", "stations", "mode_names"}
+_RESERVED_INPUTS = {"thrust_coef", "thrust", "thrust_lbf", "throttle", "w_g"}
+
+
+def _is_positive_name(name: str) -> bool:
+    """Parameters that must be positive: the fixed set and every mode's omega<i> and M<i>."""
+    if name in _POSITIVE_FIXED:
+        return True
+    return (name[:5] == "omega" and name[5:].isdigit()) or (name[:1] == "M" and name[1:].isdigit())
+
+
+def check_layout(n_modes, surfaces, stations, where: str = "vehicle") -> tuple[int, tuple, tuple]:
+    """Validate a layout (modes >= 1, unique identifier names); one-line VehicleDataError."""
+    if not isinstance(n_modes, int) or isinstance(n_modes, bool) or n_modes < 1:
+        raise VehicleDataError(f"{where}: vehicle.modes must be an integer >= 1 (elastic modes), got {n_modes!r}")
+    for key, names in (("surfaces", surfaces), ("stations", stations)):
+        if not isinstance(names, (list, tuple)) or (key == "surfaces" and not names):
+            raise VehicleDataError(f"{where}: vehicle.{key} must be a {'non-empty ' if key == 'surfaces' else ''}"
+                                   f"list of names, got {names!r}")
+        for n in names:
+            if not isinstance(n, str) or not n.isidentifier():
+                raise VehicleDataError(f"{where}: vehicle.{key} entry {n!r} is not a name (letters, digits, _)")
+        dup = sorted({n for n in names if list(names).count(n) > 1})
+        if dup:
+            raise VehicleDataError(f"{where}: vehicle.{key} lists {', '.join(dup)} more than once")
+    bad = [s for s in surfaces if s in _RESERVED_INPUTS or s.startswith(("eta", "etadot"))]
+    if bad:
+        raise VehicleDataError(f"{where}: vehicle.surfaces name(s) {', '.join(bad)} are reserved "
+                               "(thrust and gust inputs, modal states)")
+    return n_modes, tuple(surfaces), tuple(stations)
 _ENTRY_KEYS = {"value", "unit", "source"}
 
 
-def unknown_parameters_message(names, what: str = "parameter") -> str | None:
-    """The one-line message for the names that are not vehicle parameters (with the closest
-    valid name as a hint), or None when every name is one."""
-    unknown = [n for n in names if n not in PARAMETER_NAMES]
+def unknown_parameters_message(names, what: str = "parameter", valid: tuple = PARAMETER_NAMES,
+                               where: str = "problems/ffad-as-printed.toml") -> str | None:
+    """The one-line message for the names that are not vehicle parameters (``valid``: the
+    vehicle's :attr:`Vehicle.parameter_names`; the closest valid name as a hint), or None when
+    every name is one."""
+    unknown = [n for n in names if n not in valid]
     if not unknown:
         return None
     import difflib
 
-    hints = [m for n in unknown for m in difflib.get_close_matches(n, PARAMETER_NAMES, 1)]
+    hints = [m for n in unknown for m in difflib.get_close_matches(n, valid, 1)]
     return (f"unknown vehicle {what}(s) {', '.join(unknown)}"
             + (f" (did you mean {', '.join(hints)}?)" if hints else "")
-            + "; the names are those of problems/ffad-as-printed.toml")
+            + f"; the names are those of {where}")
 
 
 @dataclass(frozen=True)
 class Vehicle:
-    """Validated, immutable vehicle data.  ``params`` maps every name of :data:`PARAMETER_NAMES`
-    to a float in the unit given by ``units``; ``sources`` gives its provenance."""
+    """Validated, immutable vehicle data.  ``params`` maps every name of
+    :attr:`parameter_names` (the schema of the layout ``n_modes``, ``surfaces``, ``stations``;
+    :data:`PARAMETER_NAMES` for the FFAD) to a float in the unit given by ``units``;
+    ``sources`` gives its provenance."""
 
     name: str
     description: str
@@ -99,47 +144,67 @@ class Vehicle:
     calibration: Mapping[str, object] = field(default_factory=dict)
     path: str = ""
     files: tuple = ()   # every file read: this one and those it extends (never overwritten by a command)
+    n_modes: int = N_MODES
+    surfaces: tuple = SURFACES
+    stations: tuple = STATIONS
+    mode_names: tuple = ()   # names of the elastic modes (branch names of the flutter boundary)
 
     def __post_init__(self):
-        missing = [n for n in PARAMETER_NAMES if n not in self.params]
+        where = self.path or self.name
+        n, surfaces, stations = check_layout(self.n_modes, self.surfaces, self.stations, where)
+        if (not isinstance(self.mode_names, (list, tuple)) or len(self.mode_names) > n
+                or not all(isinstance(m, str) and m.strip() for m in self.mode_names)):
+            raise VehicleDataError(f"{where}: vehicle.mode_names must be a list of at most {n} non-empty names "
+                                   f"(one per elastic mode), got {self.mode_names!r}")
+        object.__setattr__(self, "mode_names", tuple(self.mode_names))
+        object.__setattr__(self, "surfaces", surfaces)
+        object.__setattr__(self, "stations", stations)
+        names = parameter_names(n, surfaces, stations)
+        object.__setattr__(self, "parameter_names", names)
+        missing = [n for n in names if n not in self.params]
         if missing:
-            raise VehicleDataError(f"{self.path or self.name}: missing parameter(s) {', '.join(missing)}")
-        unknown = [n for n in self.params if n not in PARAMETER_NAMES]
+            raise VehicleDataError(f"{where}: missing parameter(s) {', '.join(missing)}"
+                                   f" ({n} mode(s), surfaces {', '.join(surfaces)}, stations {', '.join(stations) or 'none'})")
+        unknown = [n for n in self.params if n not in names]
         if unknown:
             raise VehicleDataError(f"{self.path or self.name}: unknown parameter(s) {', '.join(unknown)}")
         for n, v in self.params.items():
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise VehicleDataError(f"{self.path or self.name}: parameters.{n} must be a finite number, got {v!r}")
-            if n in _POSITIVE and v <= 0:
+            if _is_positive_name(n) and v <= 0:
                 raise VehicleDataError(f"{self.path or self.name}: parameters.{n} must be positive, got {v!r}")
-        for s in STATIONS:
+        for s in stations:
             y, half = self.params[f"accel_{s}_y_ft"], 0.5 * self.params["b_ft"]
             if abs(y) > half:
                 raise VehicleDataError(f"{self.path or self.name}: parameters.accel_{s}_y_ft = {y!r} is off the "
                                        f"span (|y| must be at most b_ft/2 = {half:g} ft)")
-        if self.elevator not in SURFACES:
-            raise VehicleDataError(f"{self.path or self.name}: vehicle.elevator must be one of {', '.join(SURFACES)}, got {self.elevator!r}")
+        if self.elevator not in surfaces:
+            raise VehicleDataError(f"{self.path or self.name}: vehicle.elevator must be one of {', '.join(surfaces)}, got {self.elevator!r}")
         if self.thrust_model not in THRUST_MODELS:
             raise VehicleDataError(f"{self.path or self.name}: vehicle.thrust_model must be one of {', '.join(THRUST_MODELS)}, got {self.thrust_model!r}")
-        object.__setattr__(self, "params", MappingProxyType({n: float(self.params[n]) for n in PARAMETER_NAMES}))
+        object.__setattr__(self, "params", MappingProxyType({n: float(self.params[n]) for n in names}))
 
     # --- derived quantities (model units) ---------------------------------------------------
     def value(self, name: str) -> float:
         return self.params[name]
 
     def vector(self) -> list[float]:
-        """Parameter values in :data:`PARAMETER_NAMES` order (the model's ``p`` input)."""
-        return [self.params[n] for n in PARAMETER_NAMES]
+        """Parameter values in :attr:`parameter_names` order (the model's ``p`` input)."""
+        return [self.params[n] for n in self.parameter_names]
+
+    def unknown_message(self, names, what: str = "parameter") -> str | None:
+        """:func:`unknown_parameters_message` against this vehicle's parameter names."""
+        return unknown_parameters_message(names, what, self.parameter_names, self.path or self.name)
 
     def with_params(self, overrides: Mapping[str, float], note: str = "override") -> "Vehicle":
         """A copy with some parameters replaced; unknown names are an error naming them."""
-        msg = unknown_parameters_message(overrides)
+        msg = self.unknown_message(overrides)
         if msg is not None:
             raise VehicleDataError(msg)
         for k, v in overrides.items():
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise VehicleDataError(f"{note}: {k} must be a finite number, got {v!r}")
-            if k in _POSITIVE and v <= 0:
+            if _is_positive_name(k) and v <= 0:
                 raise VehicleDataError(f"{note}: {k} must be positive, got {v!r}")
         params = dict(self.params)
         params.update({k: float(v) for k, v in overrides.items()})
@@ -154,7 +219,7 @@ def available_vehicles() -> list[str]:
     root = resources.files("ffad_opt.problems")
     names = []
     for p in root.iterdir():
-        if p.name.endswith(".toml") and p.name.startswith("ffad"):
+        if p.name.endswith(".toml"):
             try:
                 if isinstance(_read_toml(Path(str(p))).get("vehicle"), dict):
                     names.append(p.name[:-5])
@@ -224,10 +289,14 @@ def _raw(path: Path, depth: int = 0) -> dict:
            "values": dict(base["values"]), "units": dict(base["units"]), "sources": dict(base["sources"]),
            "calibration": {**base["calibration"], **doc.get("calibration", {})},
            "files": (str(path),) + tuple(base["files"])}
+    layout = check_layout(out["vehicle"].get("modes", N_MODES), out["vehicle"].get("surfaces", list(SURFACES)),
+                          out["vehicle"].get("stations", list(STATIONS)), str(path))
+    valid = set(parameter_names(*layout))
     for name, entry in params_in.items():
         where = f"{path}: parameters.{name}"
-        if name not in PARAMETER_NAMES:
-            raise VehicleDataError(f"{where}: unknown parameter name")
+        if name not in valid:
+            raise VehicleDataError(f"{where}: unknown parameter name (not in the schema of {layout[0]} mode(s), "
+                                   f"surfaces {', '.join(layout[1])}, stations {', '.join(layout[2]) or 'none'})")
         if not isinstance(entry, dict):
             raise VehicleDataError(f"{where}: expected {{ value = ..., unit = ..., source = ... }}")
         bad = set(entry) - _ENTRY_KEYS
@@ -250,10 +319,14 @@ def load_vehicle(name_or_path: str | Path = "ffad") -> Vehicle:
     for key in ("name", "elevator", "thrust_model"):
         if key not in head:
             raise VehicleDataError(f"{path}: missing vehicle.{key}")
+    n_modes, surfaces, stations = check_layout(head.get("modes", N_MODES), head.get("surfaces", list(SURFACES)),
+                                               head.get("stations", list(STATIONS)), str(path))
+    params = {k: v for k, v in raw["values"].items() if k in set(parameter_names(n_modes, surfaces, stations))}
     return Vehicle(
+        n_modes=n_modes, surfaces=surfaces, stations=stations, mode_names=tuple(head.get("mode_names", ())),
         name=str(head["name"]), description=str(head.get("description", "")),
         reference=str(head.get("reference", "")), elevator=str(head["elevator"]),
-        thrust_model=str(head["thrust_model"]), params=raw["values"],
+        thrust_model=str(head["thrust_model"]), params=params,
         units=MappingProxyType(raw["units"]), sources=MappingProxyType(raw["sources"]),
         calibration=MappingProxyType(raw["calibration"]), path=str(path), files=raw["files"],
     )

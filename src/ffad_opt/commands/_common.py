@@ -8,11 +8,12 @@ import sys
 from ffad_opt.errors import InputError
 
 
-def parse_modes(text: str | None, option: str) -> tuple[int, ...]:
-    """'2,3' -> (2, 3); the one parser of mode lists (ffad_opt.reduce.parse_modes)."""
+def parse_modes(text: str | None, option: str, n_modes: int = 3) -> tuple[int, ...]:
+    """'2,3' -> (2, 3); the one parser of mode lists (ffad_opt.reduce.parse_modes), modes
+    1..n_modes (the vehicle's)."""
     from ffad_opt.reduce import parse_modes as _parse
 
-    return _parse(text or None, option)
+    return _parse(text or None, option, n_modes)
 
 
 def finite(value: float, option: str) -> float:

@@ -160,8 +160,11 @@ def run(args) -> int:
 
     alts = parse_altitudes(args.altitudes_ft, args.altitude_range_ft)
     speed = parse_speed_range(args.speed_range_kt)
-    residualize = parse_modes(args.residualize, "--residualize")
-    truncate = parse_modes(args.truncate, "--truncate")
+    from ffad_opt.vehicle import load_vehicle
+
+    n_modes = load_vehicle(args.vehicle).n_modes
+    residualize = parse_modes(args.residualize, "--residualize", n_modes)
+    truncate = parse_modes(args.truncate, "--truncate", n_modes)
     both = set(residualize) & set(truncate)
     if both:
         raise InputError(f"mode(s) {','.join(map(str, sorted(both)))} cannot be both residualized and truncated")

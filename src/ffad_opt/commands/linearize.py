@@ -37,11 +37,11 @@ def build(args, vehicle=None):
 
     finite(args.altitude_ft, "--altitude-ft"); finite(args.gamma_deg, "--gamma-deg")
     V = airspeed_fps(args)
-    res = parse_modes(args.residualize, "--residualize")
-    tru = parse_modes(args.truncate, "--truncate")
+    vehicle = load(args) if vehicle is None else vehicle
+    res = parse_modes(args.residualize, "--residualize", vehicle.n_modes)
+    tru = parse_modes(args.truncate, "--truncate", vehicle.n_modes)
     if args.model == "rigid" and (res or tru):
         raise InputError("--residualize/--truncate apply to --model full (the rigid model has no modes)")
-    vehicle = load(args) if vehicle is None else vehicle
     L = Linearizer(build_model(vehicle))
     op = L.trimmer.trim(args.altitude_ft, V, args.gamma_deg)
     full = L.linearize(op)
@@ -49,10 +49,13 @@ def build(args, vehicle=None):
     return vehicle, op, full, lm
 
 
-def _tf_specs(args, el: str) -> list[tuple[str, str]]:
-    from ffad_opt.eom import INPUT_NAMES
+def _tf_specs(args, el: str, vehicle=None) -> list[tuple[str, str]]:
+    from ffad_opt.eom import FFAD_LAYOUT, layout_of
     from ffad_opt.errors import InputError
-    from ffad_opt.linearize import LINEAR_OUTPUTS
+    from ffad_opt.linearize import linear_outputs
+
+    lay = FFAD_LAYOUT if vehicle is None else layout_of(vehicle)
+    LINEAR_OUTPUTS, INPUT_NAMES = linear_outputs(lay), lay.input_names  # noqa: N806
 
     specs = []
     for spec in args.tf or [f"theta/{el}", f"a_plunge/{el}"]:
@@ -79,7 +82,7 @@ def run(args) -> int:
 
     vehicle = load(args)
     files = outputs(args, *vehicle.files)
-    specs = _tf_specs(args, vehicle.elevator)
+    specs = _tf_specs(args, vehicle.elevator, vehicle)
     if args.out:
         if Path(args.out).suffix not in (".json", ".mat"):
             raise InputError(f"--out {args.out!r}: use a .json or .mat file name")

@@ -29,7 +29,6 @@ def run(args) -> int:
     from ffad_opt.eom import build_model
     from ffad_opt.errors import InputError
     from ffad_opt.trim import Trimmer
-    from ffad_opt.vehicle import SURFACES
 
     V = airspeed_fps(args)
     finite(args.altitude_ft, "--altitude-ft"); finite(args.gamma_deg, "--gamma-deg")
@@ -51,8 +50,8 @@ def run(args) -> int:
                 raise InputError(f"--bounds-deg {args.bounds_deg!r} is not LO:HI in degrees") from None
             bounds = (lo, hi)
         fixed = parse_assignments(args.fix, "--fix")
-        if args.surfaces is None:   # all four, less the fixed ones
-            surfaces = tuple(s for s in SURFACES if s not in fixed)
+        if args.surfaces is None:   # all of the vehicle's surfaces, less the fixed ones
+            surfaces = tuple(s for s in vehicle.surfaces if s not in fixed)
         else:
             surfaces = tuple(s.strip() for s in args.surfaces.split(",") if s.strip())
         op = trimmer.optimal(args.altitude_ft, V, surfaces, args.optimal, bounds, args.gamma_deg, fixed_deg=fixed)

@@ -13,11 +13,11 @@ DEFAULT_SPEED_RANGE_KT = (30.0, 120.0)
 DEFAULT_SWEEP_POINTS = 10
 
 
-def parse_modes(text, option: str = "--modes") -> tuple[int, ...]:
+def parse_modes(text, option: str = "--modes", n_modes: int = 3) -> tuple[int, ...]:
     """Mode-list parser shared with ``linearize`` (see :func:`ffad_opt.reduce.parse_modes`)."""
     from ffad_opt.reduce import parse_modes as _parse
 
-    return _parse(text, option)
+    return _parse(text, option, n_modes)
 
 
 def _number(text: str, what: str) -> float:

@@ -3,8 +3,9 @@
 trim + A at vectors of speeds, det K of residualized modes, the augmented eigenproblem
 ``F(y; h, c)`` with its exact Jacobians that :func:`~.solver.newton` solves).
 
-``y = [z, V, omega, Re phi, Im phi]``: the trim unknowns ``z`` (``NZ`` of them: alpha, trim
-surface, C_T, eta1..3), the airspeed, the frequency and the complex eigenvector.
+``y = [z, V, omega, Re phi, Im phi]``: the trim unknowns ``z`` (``FlutterModel.nz`` of them:
+alpha, trim surface, C_T, eta1..N; :data:`NZ` = 6 for the FFAD), the airspeed, the frequency and
+the complex eigenvector.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import numpy as np
 
 from ffad_opt import atmosphere
 from ffad_opt.errors import InputError, TrimError
-from ffad_opt.linearize import PAPER_STATES, Linearizer
+from ffad_opt.linearize import PAPER_STATES, Linearizer, paper_states
 from ffad_opt.units import FPS_TO_KT
 from ffad_opt.vehicle import N_MODES
 
@@ -23,7 +24,16 @@ __all__ = ["MODE_NUMBERS", "MODE_NAMES", "TRIM_ITERATIONS", "NZ", "model_descrip
 MODE_NUMBERS = (1, 2, 3)
 MODE_NAMES = {1: "1st bending", 2: "1st torsion", 3: "2nd bending"}
 TRIM_ITERATIONS = 7
-NZ = 3 + N_MODES  # trim unknowns: alpha, trim surface, CT, eta1..3
+NZ = 3 + N_MODES  # trim unknowns of the FFAD: alpha, trim surface, CT, eta1..3 (FlutterModel.nz in general)
+RIGID_BRANCH_NAMES = {"short-period": "short period", "phugoid": "phugoid"}
+
+
+def branch_names(vehicle) -> dict:
+    """Genesis label -> branch name: ``eta<i>`` -> the vehicle's ``mode_names[i-1]`` (``mode i``
+    where it names none), and the rigid-body branches."""
+    names = tuple(getattr(vehicle, "mode_names", ()) or ())
+    return {**{f"eta{i}": (names[i - 1] if i <= len(names) else f"mode {i}")
+               for i in range(1, vehicle.n_modes + 1)}, **RIGID_BRANCH_NAMES}
 
 
 def model_description(residualize=(), truncate=()) -> str:
@@ -34,8 +44,9 @@ def model_description(residualize=(), truncate=()) -> str:
     return "full-order model" if not parts else ", ".join(parts)
 
 
-def reduce_symbolic(A, residualize=(), truncate=()):
-    """Symbolic counterpart of :func:`ffad_opt.reduce.reduce` on a 10x10 CasADi A (paper states).
+def reduce_symbolic(A, residualize=(), truncate=(), states=PAPER_STATES):
+    """Symbolic counterpart of :func:`ffad_opt.reduce.reduce` on a CasADi A in the paper states
+    ``states`` (10x10 for the FFAD; :func:`ffad_opt.linearize.paper_states` of the vehicle).
 
     Truncation deletes rows/columns; residualization is ``A11 - A12 A22^-1 A21``
     (``casadi.solve``).  Returns (A_reduced, state names, det K) where K is the stiffness block
@@ -46,7 +57,7 @@ def reduce_symbolic(A, residualize=(), truncate=()):
     both = set(residualize) & set(truncate)
     if both:
         raise InputError(f"mode(s) {','.join(map(str, sorted(both)))} cannot be both residualized and truncated")
-    names = list(PAPER_STATES)
+    names = list(states)
     if truncate:
         drop = {f"eta{i}" for i in truncate} | {f"etadot{i}" for i in truncate}
         keep = [k for k, s in enumerate(names) if s not in drop]
@@ -102,9 +113,12 @@ class FlutterModel:
 
     def __init__(self, model, residualize=(), truncate=(), linearizer: Linearizer | None = None, p=None):
         residualize, truncate = tuple(sorted(set(residualize))), tuple(sorted(set(truncate)))
+        lay = self.layout = model.layout
+        self.mode_numbers = tuple(range(1, lay.n_modes + 1))
+        NZ = self.nz = 3 + lay.n_modes  # noqa: N806 (this vehicle's trim unknowns)
         for i in residualize + truncate:
-            if i not in MODE_NUMBERS:
-                raise InputError(f"unknown mode {i!r} (modes are 1, 2, 3)")
+            if i not in self.mode_numbers:
+                raise InputError(f"unknown mode {i!r} (modes are {', '.join(map(str, self.mode_numbers))})")
         if set(residualize) & set(truncate):
             raise InputError(f"mode(s) {','.join(map(str, sorted(set(residualize) & set(truncate))))} "
                              "cannot be both residualized and truncated")
@@ -114,10 +128,11 @@ class FlutterModel:
         self.residualize, self.truncate = residualize, truncate
         self.description = model_description(residualize, truncate)
         self.vehicle_name = model.vehicle.name
+        self.branch_names = branch_names(model.vehicle)
         self.p = np.asarray(model.p0 if p is None else p, dtype=float).ravel()
         vp = model.vehicle.params
-        self.omegas = {i: vp[f"omega{i}"] for i in MODE_NUMBERS}
-        self.zetas = {i: vp[f"zeta{i}"] for i in MODE_NUMBERS}
+        self.omegas = {i: vp[f"omega{i}"] for i in self.mode_numbers}
+        self.zetas = {i: vp[f"zeta{i}"] for i in self.mode_numbers}
         self._lift = (vp["weight_lbf"] * vp["mass_scale"] / vp["S_ft2"], vp["CL0"], vp["CL_alpha"])
 
         pdm = ca.DM(self.p)
@@ -125,13 +140,14 @@ class FlutterModel:
         V = ca.SX.sym("V")
         h = ca.SX.sym("h")
         cond = ca.vertcat(V, h, 0)
-        fixed = ca.SX.zeros(4)
+        fixed = ca.SX.zeros(len(lay.surfaces))
         R = self.trimmer.residual_function()(z, ca.vertcat(cond, fixed, pdm))
         x, u = self.trimmer.state_input_function()(z, cond, fixed)
-        A_full = self.lin.jac(x, u, pdm)[0][:10, :10]
-        A, self.states, det_k = reduce_symbolic(A_full, residualize, truncate)
+        nl = lay.nx - 1   # paper states: all but the altitude
+        A_full = self.lin.jac(x, u, pdm)[0][:nl, :nl]
+        A, self.states, det_k = reduce_symbolic(A_full, residualize, truncate, paper_states(lay))
         n = self.n = len(self.states)
-        self.elastic_modes = tuple(i for i in MODE_NUMBERS if f"eta{i}" in self.states)
+        self.elastic_modes = tuple(i for i in self.mode_numbers if f"eta{i}" in self.states)
         self.state_scale = np.ones(n)  # state scaling for eigenvector correlation
         for k, s in enumerate(self.states):
             if s.startswith("eta") and not s.startswith("etadot"):
@@ -143,7 +159,7 @@ class FlutterModel:
         Fz = ca.Function("A_of_z", [z, V, h], [A])
         rho = atmosphere.density_slugft3(h)
         wl, cl0, cla = self._lift
-        zk = ca.vertcat((wl / (0.5 * rho * V**2) - cl0) / cla, 0, 0.005, ca.SX.zeros(N_MODES))
+        zk = ca.vertcat((wl / (0.5 * rho * V**2) - cl0) / cla, 0, 0.005, ca.SX.zeros(lay.n_modes))
         for _ in range(TRIM_ITERATIONS):
             r, Jr = RJ(zk, V, h)
             zk = zk - ca.solve(Jr, r)
@@ -187,7 +203,7 @@ class FlutterModel:
         return f
 
     def trimmed_a(self, speeds_fps, h_ft):
-        """(A (N, n, n), z (N, 6)) at the given speeds (and altitude, scalar or per speed); level trim."""
+        """(A (N, n, n), z (N, nz)) at the given speeds (and altitude, scalar or per speed); level trim."""
         V = np.atleast_1d(np.asarray(speeds_fps, dtype=float))
         N, n = V.size, self.n
         f = self._mapped_fn(N)
@@ -196,7 +212,7 @@ class FlutterModel:
         self.last_det = dd.copy()
         self.counts["a_evaluations"] += N
         A = np.transpose(Ad.reshape(N, n, n), (0, 2, 1)).copy()
-        z = zd.reshape(N, NZ).copy()
+        z = zd.reshape(N, self.nz).copy()
         bad = ~(np.isfinite(rd) & (rd < 1e-9) & np.isfinite(Ad.reshape(N, -1)).all(axis=1))
         for k in np.flatnonzero(bad):
             A[k], z[k] = self._trim_fallback(V[k], float(H[k]))
@@ -205,15 +221,15 @@ class FlutterModel:
 
     def _trim_fallback(self, V: float, h: float):
         tr = self.trimmer
-        arg = np.concatenate([[V, h, 0.0], np.zeros(4), self.p])
+        arg = np.concatenate([[V, h, 0.0], np.zeros(len(self.layout.surfaces)), self.p])
         zz = np.array(tr.root_function()(tr.initial_guess(V, h), arg)).ravel()
         res = np.array(tr.residual_function()(zz, arg)).ravel()
         if not (np.all(np.isfinite(zz)) and np.max(np.abs(res)) < 1e-8):
             raise TrimError(f"trim at {h:g} ft, {V:g} ft/s ({V * FPS_TO_KT:.1f} kt) did not converge; "
                             "narrow the speed range (flutter-boundary --speed-range-kt LOW:HIGH)")
         y = np.zeros(self.m)
-        y[:NZ] = zz
-        y[NZ] = V
+        y[:self.nz] = zz
+        y[self.nz] = V
         return self.a_at(y, h), zz
 
     def a_at(self, y, h: float) -> np.ndarray:
@@ -221,7 +237,7 @@ class FlutterModel:
         n = self.n
         _, J = self.augmented(y, h, np.zeros(2 * n))
         Jm = J.reshape(self.m, self.m).T
-        return Jm[NZ:NZ + n, NZ + 2:NZ + 2 + n].copy()
+        return Jm[self.nz:self.nz + n, self.nz + 2:self.nz + 2 + n].copy()
 
     def a_matrix(self, V: float, h: float) -> np.ndarray:
         """Trimmed A (n x n) at one speed — the evaluator used by the benchmark baseline too."""
@@ -272,7 +288,7 @@ class FlutterModel:
     # ---------------------------------------------------------------- helpers
     def unpack(self, y):
         n = self.n
-        return y[:NZ], y[NZ], y[NZ + 1], y[NZ + 2:NZ + 2 + n] + 1j * y[NZ + 2 + n:]
+        return y[:self.nz], y[self.nz], y[self.nz + 1], y[self.nz + 2:self.nz + 2 + n] + 1j * y[self.nz + 2 + n:]
 
     def pack(self, z, V, w, phi):
         return np.concatenate([z, [V, w], phi.real, phi.imag])

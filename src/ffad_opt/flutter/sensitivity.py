@@ -33,9 +33,10 @@ import casadi as ca
 import numpy as np
 
 from ffad_opt.errors import InputError
+from ffad_opt.linearize import paper_states
 from ffad_opt.vehicle import PARAMETER_NAMES, unknown_parameters_message
 
-from .model import NZ, FlutterModel, reduce_symbolic
+from .model import FlutterModel, reduce_symbolic
 
 __all__ = ["BoundarySensitivity", "PointSensitivity", "ResolveProblem", "check_parameter_names", "newton_batch",
            "resolve_points"]
@@ -46,10 +47,11 @@ MAP_BLOCK = 256
 """Columns of one mapped CasADi call in :func:`resolve_points` (building a map costs ~N)."""
 
 
-def check_parameter_names(names, what: str = "parameter") -> tuple[str, ...]:
-    """The names as a tuple; an unknown one is an :class:`InputError` naming it (with a hint)."""
+def check_parameter_names(names, valid: tuple = PARAMETER_NAMES, what: str = "parameter") -> tuple[str, ...]:
+    """The names as a tuple; an unknown one (not in ``valid``, the vehicle's parameter names) is
+    an :class:`InputError` naming it (with a hint)."""
     names = tuple(names)
-    msg = unknown_parameters_message(names, what)
+    msg = unknown_parameters_message(names, what, valid)
     if msg is not None:
         raise InputError(msg)
     if len(set(names)) != len(names):
@@ -81,11 +83,12 @@ class BoundarySensitivity:
     """
 
     def __init__(self, fm: FlutterModel, names):
-        self.names = check_parameter_names(names)
+        self.names = check_parameter_names(names, fm.layout.parameter_names)
         if not self.names:
             raise InputError("no parameters given for the flutter sensitivities")
         self.fm = fm
-        self.index = np.array([PARAMETER_NAMES.index(n) for n in self.names])
+        NZ = fm.nz  # noqa: N806 (this vehicle's trim unknowns)
+        self.index = np.array([fm.layout.parameter_names.index(n) for n in self.names])
         self.p = np.asarray(fm.p, float).copy()
         tr, lin = fm.trimmer, fm.lin
         theta = ca.SX.sym("theta", len(self.names))
@@ -96,11 +99,12 @@ class BoundarySensitivity:
         V = ca.SX.sym("V")
         h = ca.SX.sym("h")
         cond = ca.vertcat(V, h, 0)
-        fixed = ca.SX.zeros(4)
+        fixed = ca.SX.zeros(len(fm.layout.surfaces))
         # the same equations as FlutterModel's augmented function, with p symbolic
         R = tr.residual_function()(z, ca.vertcat(cond, fixed, p))
         x, u = tr.state_input_function()(z, cond, fixed)
-        A, states, _ = reduce_symbolic(lin.jac(x, u, p)[0][:10, :10], fm.residualize, fm.truncate)
+        nl = fm.layout.nx - 1
+        A, states, _ = reduce_symbolic(lin.jac(x, u, p)[0][:nl, :nl], fm.residualize, fm.truncate, paper_states(fm.layout))
         n = self.n = len(states)
         m = self.m = NZ + 2 + 2 * n
         y = ca.SX.sym("y", m)
@@ -146,7 +150,7 @@ class BoundarySensitivity:
         Y, C = np.array(Y), np.array(C)
         T = np.tile(self.theta, (len(pts), 1))
         Y, ok = newton_batch(self.newton_function, Y, Hs, C, T, v_tol)
-        ok &= np.abs(Y[:, NZ] - Vs) < 1e-5 * (1.0 + Vs)
+        ok &= np.abs(Y[:, self.fm.nz] - Vs) < 1e-5 * (1.0 + Vs)
         for k in np.flatnonzero(~ok):
             pt = pts[k]
             raise InputError(f"flutter point at {pt.altitude_ft:g} ft ({pt.branch}, {pt.speed_ktas:.2f} KTAS) "
@@ -167,10 +171,10 @@ class BoundarySensitivity:
         S = -np.linalg.solve(J, Ft)                    # (N, m, k): dy/dtheta
         out = []
         for i, pt in enumerate(pts):
-            sgn = 1.0 if Y[i, NZ + 1] >= 0 else -1.0   # the reported frequency is |omega|
+            sgn = 1.0 if Y[i, self.fm.nz + 1] >= 0 else -1.0   # the reported frequency is |omega|
             out.append(PointSensitivity(altitude_ft=pt.altitude_ft, branch=pt.branch, names=self.names,
-                                        speed_fps=float(Y[i, NZ]), frequency_radps=float(abs(Y[i, NZ + 1])),
-                                        dspeed_fps=S[i, NZ].copy(), dfrequency_radps=sgn * S[i, NZ + 1],
+                                        speed_fps=float(Y[i, self.fm.nz]), frequency_radps=float(abs(Y[i, self.fm.nz + 1])),
+                                        dspeed_fps=S[i, self.fm.nz].copy(), dfrequency_radps=sgn * S[i, self.fm.nz + 1],
                                         y=Y[i].copy(), c=C[i].copy(), dy=S[i].copy()))
         return out
 
@@ -235,6 +239,7 @@ def newton_batch(function: ca.Function, Y, H, C, T, v_tol: float = V_TOL_FPS, ma
     """
     Y = np.array(Y, float)
     N, m = Y.shape
+    NZ = m - 2 - np.shape(C)[1]  # noqa: N806 (y = [z, V, omega, phi]; C holds 2n columns)
     active = np.ones(N, bool)
     ok = np.zeros(N, bool)
     B = max(1, min(MAP_BLOCK, N))
@@ -277,6 +282,7 @@ def resolve_points(prob: ResolveProblem, thetas, v_tol: float = V_TOL_FPS, max_i
     n = prob.n
     P = np.atleast_2d(np.asarray(thetas, float))
     nd, npt, m = P.shape[0], Y0.shape[0], Y0.shape[1]
+    NZ = m - 2 - 2 * n  # noqa: N806 (y = [z, V, omega, Re phi, Im phi])
     dP = P - prob.theta0[None, :]
     Y = (Y0[None, :, :] + np.einsum("pmk,dk->dpm", DY, dP)).reshape(nd * npt, m)  # row = draw * npt + point
     Y, ok = newton_batch(prob.newton_function, Y, np.tile(H, nd), np.tile(C, (nd, 1)), np.repeat(P, npt, axis=0),

@@ -20,10 +20,9 @@ from ffad_opt.errors import InputError
 from ffad_opt.linearize import Linearizer
 from ffad_opt.trim import divergence_dynamic_pressure
 from ffad_opt.units import FPS_TO_KT, KT_TO_FPS
-from ffad_opt.vehicle import PARAMETER_NAMES
 
 from .inputs import DEFAULT_SPEED_RANGE_KT, DEFAULT_SWEEP_POINTS
-from .model import NZ, FlutterModel
+from .model import FlutterModel
 from .results import BoundaryResult, FlutterPoint
 from .tracking import Sweep, mac, mac_pair, sweep
 
@@ -44,7 +43,7 @@ def newton(fm: FlutterModel, y0, h: float, c, v_tol: float = V_TOL_FPS, max_iter
     m = fm.m
     call = fm.augmented
     lo, hi = v_bounds if v_bounds is not None else (-math.inf, math.inf)
-    iv = NZ
+    iv = fm.nz
     for it in range(1, max_iter + 1):
         FF, J = call(y, h, c)
         # column-major CasADi data: J.reshape(m, m).T and FF.reshape(3, m).T are Fortran views
@@ -79,7 +78,7 @@ def growth_slope(fm: FlutterModel, y, h: float, c) -> float:
     m = fm.m
     FF, J = fm.augmented(y, h, c)
     w = np.linalg.solve(J.reshape(m, m).T, FF.reshape(3, m).T[:, 2])
-    return float(-1.0 / (1.0 + w[NZ]))
+    return float(-1.0 / (1.0 + w[fm.nz]))
 
 
 @dataclass
@@ -198,13 +197,13 @@ class FlutterSolver:
             sol = newton(fm, y0, sw.altitude_ft, c, v_bounds=(va - 1.0, vb + 1.0))
             if sol is not None:
                 y, t, it = sol
-                if va - 1e-6 <= y[NZ] <= vb + 1e-6:
+                if va - 1e-6 <= y[self.fm.nz] <= vb + 1e-6:
                     return y, t, c, it
         return None
 
     def _divergence(self, h: float) -> dict | None:
         """Static aeroelastic divergence at altitude ``h`` (None if the model has none)."""
-        qd = divergence_dynamic_pressure(dict(zip(PARAMETER_NAMES, self.fm.p)))
+        qd = divergence_dynamic_pressure(dict(zip(self.fm.layout.parameter_names, self.fm.p)))
         if not math.isfinite(qd):
             return None
         v = math.sqrt(2.0 * qd / float(atmosphere.density_slugft3(h)))
@@ -214,7 +213,7 @@ class FlutterSolver:
 
     def _trim_limits(self, z) -> tuple:
         """The trim limits (alpha_max_deg, delta_max_deg, 0 <= C_T <= CT_max) that trim z exceeds."""
-        v = dict(zip(PARAMETER_NAMES, self.fm.p))
+        v = dict(zip(self.fm.layout.parameter_names, self.fm.p))
         a, d, ct = math.degrees(z[0]), math.degrees(z[1]), float(z[2])
         out = []
         if abs(a) > v["alpha_max_deg"]:
@@ -233,7 +232,7 @@ class FlutterSolver:
         gm = label[3:] if label.startswith("eta") else None
         gfreq = fm.omegas[int(gm)] if gm else float("nan")
         return FlutterPoint(
-            altitude_ft=h, branch=BRANCH_NAMES.get(label, label), genesis_mode=label,
+            altitude_ft=h, branch=fm.branch_names.get(label, label), genesis_mode=label,
             speed_fps=float(V), speed_ktas=float(kt), speed_keas=float(kt * math.sqrt(sigma)),
             frequency_radps=float(abs(w)), frequency_hz=float(abs(w) / (2 * math.pi)), direction=direction,
             genesis_frequency_radps=float(gfreq),
@@ -269,7 +268,7 @@ class FlutterSolver:
             if sol is None:
                 return None
             y, t, it = sol
-            V = y[NZ]
+            V = y[self.fm.nz]
             if not (vlo <= V <= vhi):
                 return None
             if mac_pair(fm, y0, y) < 0.8:      # same branch as predicted
@@ -308,8 +307,8 @@ class FlutterSolver:
                 if ac.label != lab or ac.direction != direction:
                     continue
                 yp = ac.predict(h)
-                if sw_.speeds[a] - wdt <= yp[NZ] <= sw_.speeds[b] + wdt:
-                    d = abs(yp[NZ] - 0.5 * (sw_.speeds[a] + sw_.speeds[b]))
+                if sw_.speeds[a] - wdt <= yp[self.fm.nz] <= sw_.speeds[b] + wdt:
+                    d = abs(yp[self.fm.nz] - 0.5 * (sw_.speeds[a] + sw_.speeds[b]))
                     if best is None or d < best:
                         best, guess, match = d, (yp, ac.c), ac
             sol = self._solve_bracket(sw_, j, a, b, guess)
@@ -323,7 +322,7 @@ class FlutterSolver:
             out.append(_Active(lab, direction, y, t, c, h, it, pv, self.fm.last_slope))
         uniq = []   # the same crossing found from two tracks
         for ac in out:
-            if not any(abs(ac.y[NZ] - u.y[NZ]) < 1e-6 and abs(abs(ac.y[NZ + 1]) - abs(u.y[NZ + 1])) < 1e-6
+            if not any(abs(ac.y[self.fm.nz] - u.y[self.fm.nz]) < 1e-6 and abs(abs(ac.y[self.fm.nz + 1]) - abs(u.y[self.fm.nz + 1])) < 1e-6
                        for u in uniq):
                 uniq.append(ac)
         return uniq

@@ -11,7 +11,7 @@ from scipy.optimize import linear_sum_assignment
 
 from ffad_opt import atmosphere
 
-from .model import NZ, FlutterModel
+from .model import FlutterModel
 
 __all__ = ["GENESIS_EAS_FPS", "mac", "mac_pair", "genesis_labels", "Sweep", "sweep"]
 
@@ -30,7 +30,7 @@ def mac(fm: FlutterModel, X, Y):
 
 def mac_pair(fm: FlutterModel, ya, yb) -> float:
     """MAC of the eigenvectors held in two augmented unknown vectors."""
-    n, i0 = fm.n, NZ + 2
+    n, i0 = fm.n, fm.nz + 2
     sc = fm.state_scale
     a = (ya[i0:i0 + n] + 1j * ya[i0 + n:]) * sc
     b = (yb[i0:i0 + n] + 1j * yb[i0 + n:]) * sc
@@ -74,7 +74,7 @@ class Sweep:
     speeds: np.ndarray          # (N,)
     eigenvalues: np.ndarray     # (N, n)
     vectors: np.ndarray         # (N, n, n): vectors[k][:, j] is track j at speed k
-    z: np.ndarray               # (N, 6)
+    z: np.ndarray               # (N, nz): trim unknowns
     labels: list                # genesis name per track
     genesis_speed: float
     det: np.ndarray | None = None  # det K of the residualized modes at each speed
