@@ -85,6 +85,14 @@ _EQ_STATES = ("alpha", "eta1", "eta2", "eta3")
 # --------------------------------------------------------------------------------------------
 # the model
 # --------------------------------------------------------------------------------------------
+def model_outputs(vehicle=None) -> tuple:
+    """The identification outputs of a vehicle: :data:`OUTPUTS` with the vehicle's own
+    accelerometers ``accel_<station>`` (the FFAD's: exactly :data:`OUTPUTS`)."""
+    if vehicle is None:
+        return OUTPUTS
+    return OUTPUTS[:6] + tuple(f"accel_{s}" for s in vehicle.stations)
+
+
 def ffad_model(vehicle=None, thrust_input: str = "coef", outputs: Sequence[str] | None = None) -> OutputErrorModel:
     """The FFAD nonlinear model for ``vehicle`` (default: the built-in ``ffad``); last input
     ``thrust_lbf`` (``thrust_input="lbf"``: C_T = T/(qbar(V, h) S) from the model's own state for
@@ -92,31 +100,35 @@ def ffad_model(vehicle=None, thrust_input: str = "coef", outputs: Sequence[str] 
     ``outputs``: a subset of :data:`OUTPUTS` (default all); an identification builds only the
     fitted ones, so sensitivities are computed and stored for those alone."""
     from ffad_opt import atmosphere
-    from ffad_opt.eom import INPUT_NAMES, OUTPUT_NAMES, STATE_NAMES, build_model
-    from ffad_opt.vehicle import PARAMETER_NAMES, load_vehicle
+    from ffad_opt.eom import build_model, layout_of
+    from ffad_opt.vehicle import load_vehicle
 
     if thrust_input not in THRUST_INPUTS:
         raise InputError(f"unknown thrust input {thrust_input!r}; valid: {', '.join(THRUST_INPUTS)}")
     if vehicle is None:
         vehicle = load_vehicle("ffad")
-    outputs = OUTPUTS if outputs is None else tuple(outputs)
-    check_names(outputs, OUTPUTS, "output")
+    lay = layout_of(vehicle)      # the vehicle's modes, surfaces and stations
+    STATE_NAMES, INPUT_NAMES, OUTPUT_NAMES = lay.state_names, lay.input_names, lay.output_names  # noqa: N806
+    PARAMETER_NAMES, ns = lay.parameter_names, len(lay.surfaces)  # noqa: N806
+    valid_outputs = model_outputs(vehicle)
+    outputs = valid_outputs if outputs is None else tuple(outputs)
+    check_names(outputs, valid_outputs, "output")
     m = build_model(vehicle)
     x = ca.SX.sym("x", len(STATE_NAMES))
     u = ca.SX.sym("u", len(INPUT_NAMES))
     p = ca.SX.sym("p", len(PARAMETER_NAMES) + len(EXTRA_PARAMS))
     pv = p[:len(PARAMETER_NAMES)]
-    thrust = u[4] + p[len(PARAMETER_NAMES)]  # + thrust_offset
+    thrust = u[ns] + p[len(PARAMETER_NAMES)]  # + thrust_offset
     inputs = INPUT_NAMES
     if thrust_input == "lbf":
-        inputs = INPUT_NAMES[:4] + ("thrust_lbf",)
+        inputs = INPUT_NAMES[:ns] + ("thrust_lbf",)
         if vehicle.thrust_model == "constant-thrust-coefficient":
             V, h = x[STATE_NAMES.index("V")], x[STATE_NAMES.index("h")]
             qbar = 0.5 * atmosphere.density_slugft3(h) * V ** 2
             thrust = thrust / (qbar * pv[PARAMETER_NAMES.index("S_ft2")])
-    ue = ca.vertcat(u[:4], thrust)
+    ue = ca.vertcat(u[:ns], thrust)
     y_all = m.g(x, ue, pv)
-    y = ca.vertcat(*[y_all[OUTPUT_NAMES.index(_EOM_OUTPUT[o])] for o in outputs])
+    y = ca.vertcat(*[y_all[OUTPUT_NAMES.index(_EOM_OUTPUT.get(o, o))] for o in outputs])
     f = ca.Function("f", [x, u, p], [m.f(x, ue, pv)], ["x", "u", "p"], ["xdot"]).expand()
     g = ca.Function("g", [x, u, p], [y], ["x", "u", "p"], ["y"]).expand()
     return OutputErrorModel("ffad", STATE_NAMES, inputs, outputs, PARAMETER_NAMES + EXTRA_PARAMS,
@@ -139,7 +151,10 @@ def check_names(names: Sequence[str], valid: Sequence[str], what: str = "paramet
 
 def default_substeps(vehicle_params: Mapping[str, float], dt: float) -> int:
     """RK4 substeps per sample so that ``omega_max * dt / substeps <= MAX_OMEGA_H``."""
-    wmax = max(float(vehicle_params.get(f"omega{i}", 0.0)) for i in (1, 2, 3))
+    n = 3
+    while f"omega{n + 1}" in vehicle_params:   # every mode of the vehicle (3 for the FFAD)
+        n += 1
+    wmax = max(float(vehicle_params.get(f"omega{i}", 0.0)) for i in range(1, n + 1))
     # the short period and the aeroelastic coupling can raise the fastest eigenvalue a bit
     return max(1, int(math.ceil(1.1 * wmax * dt / MAX_OMEGA_H)))
 
@@ -154,10 +169,11 @@ def _equilibrium_function(model: OutputErrorModel, gamma0: float, keep_theta: bo
     ``etadot = 0`` and ``theta = alpha + gamma0`` (or ``xg[theta]`` when ``keep_theta``).
     """
     nx, nu, npar = model.nx, model.nu, model.np
-    iz = [model.states.index(s) for s in _EQ_STATES]
+    modes = [int(s[3:]) for s in model.states if s.startswith("eta") and s[3:].isdigit()]   # 1..N
+    iz = [model.states.index(s) for s in ("alpha",) + tuple(f"eta{i}" for i in modes)]
     ith = model.states.index("theta")
-    ietad = [model.states.index(f"etadot{i}") for i in (1, 2, 3)]
-    ires = [model.states.index(s) for s in ("q", "etadot1", "etadot2", "etadot3")]  # qdot, etaddot
+    ietad = [model.states.index(f"etadot{i}") for i in modes]
+    ires = [model.states.index(s) for s in ("q",) + tuple(f"etadot{i}" for i in modes)]  # qdot, etaddot
 
     def assemble(z, xg):
         parts = [xg[i] for i in range(nx)]
