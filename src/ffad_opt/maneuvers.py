@@ -31,6 +31,7 @@ name or surface, an empty or too-short window, or a bad option is an
 from __future__ import annotations
 
 import math
+from typing import Sequence
 
 import numpy as np
 
@@ -277,7 +278,7 @@ def chirp(t, amplitude_deg: float, f0_hz: float = DEFAULT_CHIRP_BAND_HZ[0], f1_h
 
 def generate(name: str, t, surfaces, amplitude_deg: float, *, start_s: float = DEFAULT_START_S,
              pulse_s: float | None = None, f0_hz: float | None = None, f1_hz: float | None = None,
-             sweep: str = "linear") -> dict[str, np.ndarray]:
+             sweep: str = "linear", valid_surfaces: Sequence[str] = SURFACES) -> dict[str, np.ndarray]:
     """Perturbation signals (rad) for manoeuvre ``name`` on ``surfaces``: ``{surface: array}``.
 
     ``pulse_s`` is the doublet pulse width or the 3-2-1-1 unit time (defaults 0.2 s / 0.16 s);
@@ -286,6 +287,7 @@ def generate(name: str, t, surfaces, amplitude_deg: float, *, start_s: float = D
     """
     if name not in MANEUVERS:
         raise InputError(f"unknown maneuver {name!r}; valid maneuvers are {', '.join(MANEUVERS)}")
+    SURFACES = tuple(valid_surfaces)  # noqa: N806 (the vehicle's surfaces; the FFAD's by default)
     surfaces = tuple(surfaces)
     if not surfaces:
         raise InputError(f"no surface given; surfaces are {', '.join(SURFACES)}")

@@ -206,8 +206,9 @@ def _time_grid(duration_s: float, rate_hz: float) -> np.ndarray:
 
 
 def _check_limits(t, X, Y, op, vehicle, linear_info, turbulent: bool = False) -> None:
-    from ffad_opt.eom import OUTPUT_NAMES
+    from ffad_opt.eom import layout_of
 
+    OUTPUT_NAMES = layout_of(vehicle).output_names  # noqa: N806
     V0 = op.airspeed_fps
     alpha_max = vehicle.params["alpha_max_deg"]
     iy = {n: i for i, n in enumerate(OUTPUT_NAMES)}
@@ -227,7 +228,7 @@ def _check_limits(t, X, Y, op, vehicle, linear_info, turbulent: bool = False) ->
     nz = Y[:, iy["nz"]]
     checks.append((np.abs(nz) > LIMITS["nz_g"],
                    lambda k: f"nz reached {nz[k]:.2f} g (limit +-{LIMITS['nz_g']:g} g)"))
-    hh = X[:, 10]
+    hh = X[:, layout_of(vehicle).h_index]
     checks.append((hh < LIMITS["altitude_ft"], lambda k: f"altitude reached {hh[k]:.1f} ft (ground)"))
     first = None
     for mask, msg in checks:
@@ -288,9 +289,9 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
     :class:`SimulationDivergedError` if the flight diverges.
     """
     from ffad_opt import __version__
-    from ffad_opt.eom import OUTPUT_NAMES, build_model
+    from ffad_opt.eom import build_model, layout_of
     from ffad_opt.trim import Trimmer
-    from ffad_opt.vehicle import SURFACES, Vehicle, load_vehicle
+    from ffad_opt.vehicle import Vehicle, load_vehicle
 
     wall0 = time.perf_counter()
     if isinstance(surfaces, str):
@@ -308,10 +309,11 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
     if sigma_w < 0:
         raise InputError(f"turbulence_sigma_fps={sigma_w:g} must be non-negative")
     gust = sigma_w > 0
-    pert = _maneuvers.generate(maneuver, t, surfaces, amplitude_deg, start_s=start_s, pulse_s=pulse_s,
-                               f0_hz=f0_hz, f1_hz=f1_hz, sweep=sweep)
-
     veh = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
+    SURFACES, OUTPUT_NAMES = veh.surfaces, layout_of(veh).output_names  # noqa: N806 (the vehicle's)
+    pert = _maneuvers.generate(maneuver, t, surfaces, amplitude_deg, start_s=start_s, pulse_s=pulse_s,
+                               f0_hz=f0_hz, f1_hz=f1_hz, sweep=sweep, valid_surfaces=SURFACES)
+
     overrides = {k: float(v) for k, v in (overrides or {}).items()}
     if overrides:
         veh = veh.with_params(overrides, note="set for the simulation")
@@ -369,14 +371,15 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
         "altitude_ft": Y[:, iy["h"]],
     }
     if structural_sensors:
-        clean.update({c: Y[:, iy[c[:-len("_fps2")]]] for c in STRUCTURAL_COLUMNS})
+        clean.update({f"{a}_fps2": Y[:, iy[a]] for a in layout_of(veh).accel_outputs})
     log = dict(clean)
     noise_std: dict[str, float] = {}
     if noise:
         rng = np.random.default_rng(seed)
         noise_std = {k: v * noise_scale for k, v in NOISE_STD.items()}
         if structural_sensors:
-            noise_std.update({k: v * noise_scale for k, v in STRUCTURAL_NOISE_STD.items()})
+            noise_std.update({f"{a}_fps2": STRUCTURAL_NOISE_STD.get(f"{a}_fps2", 0.02 * G0_FPS2) * noise_scale
+                              for a in layout_of(veh).accel_outputs})
         for col, std in noise_std.items():
             log[col] = clean[col] + std * rng.standard_normal(t.size)
     else:

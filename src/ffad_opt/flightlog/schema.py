@@ -62,6 +62,50 @@ STRUCTURAL_CHANNELS = ("accel_cb_fwd", "accel_cb_aft", "accel_wing_fwd", "accel_
 """Structural accelerometers (z specific force at the stations ``ffad_opt.vehicle.STATIONS``)."""
 OUTPUT_CHANNELS = ("airspeed", "alpha", "theta", "q", "az", "altitude") + STRUCTURAL_CHANNELS
 
+_FAMILY_UNIT_SUFFIXES = ("deg", "rad", "fps2", "mps2")
+
+
+def _family_name(name: str, prefix: str) -> bool:
+    rest = name[len(prefix):]
+    return (name.startswith(prefix) and rest.isidentifier() and not rest.startswith("_")
+            and name.rpartition("_")[2] not in _FAMILY_UNIT_SUFFIXES)   # a file column, not a channel
+
+
+def is_family_surface(name: str) -> bool:
+    """A surface pair named by its vehicle (``delta_<name>``, e.g. Geri's ``delta_mid``), rad."""
+    return _family_name(name, "delta_")
+
+
+def is_family_accel(name: str) -> bool:
+    """An accelerometer station named by its vehicle (``accel_<station>``), ft/s^2."""
+    return _family_name(name, "accel_")
+
+
+class _FamilyMap(dict):
+    """The canonical table plus the vehicle-named channels (:func:`is_family_surface`,
+    :func:`is_family_accel`) computed on lookup."""
+
+    def __init__(self, base, surface, accel):
+        super().__init__(base)
+        self._make = (surface, accel)
+
+    def _family(self, key):
+        if isinstance(key, str) and is_family_surface(key):
+            return self._make[0](key)
+        if isinstance(key, str) and is_family_accel(key):
+            return self._make[1](key)
+        return None
+
+    def __contains__(self, key):
+        return dict.__contains__(self, key) or self._family(key) is not None
+
+    def __missing__(self, key):
+        value = self._family(key)
+        if value is None:
+            raise KeyError(key)
+        return value
+
+
 CHANNEL_UNITS = {
     "delta1": "rad",
     "delta2": "rad",
@@ -77,7 +121,9 @@ CHANNEL_UNITS = {
     "altitude": "ft",
     **{c: "ft/s^2" for c in STRUCTURAL_CHANNELS},
 }
-"""Canonical channel name -> internal unit of the values in :attr:`FlightLog.channels`."""
+CHANNEL_UNITS = _FamilyMap(CHANNEL_UNITS, lambda k: "rad", lambda k: "ft/s^2")
+"""Canonical channel name -> internal unit of the values in :attr:`FlightLog.channels` (also
+the vehicle-named ``delta_<name>`` surfaces, rad, and ``accel_<station>`` accelerometers)."""
 
 # file quantity -> (channel, {unit suffix: factor to the internal unit}); internal = file * factor
 _QUANTITIES: dict[str, tuple[str, dict[str, float]]] = {
@@ -109,7 +155,9 @@ CANONICAL_COLUMNS = {
     "altitude": "altitude_ft",
     **{c: f"{c}_fps2" for c in STRUCTURAL_CHANNELS},
 }
-"""Canonical channel -> the column :func:`write_log` writes for it (in this column order)."""
+CANONICAL_COLUMNS = _FamilyMap(CANONICAL_COLUMNS, lambda k: f"{k}_deg", lambda k: f"{k}_fps2")
+"""Canonical channel -> the column :func:`write_log` writes for it (in this column order;
+vehicle-named surfaces and accelerometers after the canonical inputs and outputs)."""
 
 _CHANNEL_ORDER = INPUT_CHANNELS + OUTPUT_CHANNELS
 EXCLUSIVE_CHANNELS = (("thrust", "throttle"),)
@@ -141,6 +189,20 @@ def parse_column(name: str) -> tuple[str, str, float]:
     for multi in STRUCTURAL_CHANNELS:  # quantities whose name has underscores
         if name == multi or name.startswith(multi + "_"):
             quantity, sep, unit = multi, name[len(multi):len(multi) + 1], name[len(multi) + 1:]
+    family = name.rpartition("_")
+    if quantity not in _QUANTITIES and quantity != "time" and family[1]:
+        fam = family[0]
+        if is_family_surface(fam):
+            units = {"deg": _RAD_PER_DEG, "rad": 1.0}
+        elif is_family_accel(fam):
+            units = {"fps2": 1.0, "mps2": _FT_PER_M}
+        else:
+            units = None
+        if units is not None:
+            if family[2] not in units:
+                raise FlightLogError(f"column {name!r}: unknown unit suffix '_{family[2]}' for {fam}; "
+                                     f"accepted: {', '.join('_' + u for u in units)}")
+            return fam, family[2], units[family[2]]
     if quantity == "time":
         if unit == "s":
             return "time", "s", 1.0
@@ -238,7 +300,10 @@ class FlightLog:
                 raise FlightLogError(
                     f"unknown channel {name!r}; canonical channels: {', '.join(_CHANNEL_ORDER)}"
                 )
-        for name in _CHANNEL_ORDER:  # canonical order
+        fam_in = [c for c in self.channels if c not in _CHANNEL_ORDER and is_family_surface(c)]
+        fam_out = [c for c in self.channels if c not in _CHANNEL_ORDER and not is_family_surface(c)]
+        order = INPUT_CHANNELS[:4] + tuple(fam_in) + INPUT_CHANNELS[4:] + OUTPUT_CHANNELS + tuple(fam_out)
+        for name in order:  # canonical order (vehicle-named surfaces after the inputs, accelerometers last)
             if name in self.channels:
                 arr = readonly_array(self.channels[name], name)
                 if arr.size != n:
@@ -280,7 +345,7 @@ class FlightLog:
 
     def inputs(self) -> dict[str, np.ndarray]:
         """The input channels present (``delta1..delta4``, ``thrust``/``throttle``), in order."""
-        return {k: v for k, v in self.channels.items() if k in INPUT_CHANNELS}
+        return {k: v for k, v in self.channels.items() if k in INPUT_CHANNELS or is_family_surface(k)}
 
     def outputs(self) -> dict[str, np.ndarray]:
         """The output channels present (``airspeed, alpha, theta, q, az, altitude``), in order."""
