@@ -235,12 +235,25 @@ def test_geri_modes_and_flutter(capsys):
 @pytest.mark.parametrize("argv", [
     ("trim", "--altitude-ft", "1000", "--airspeed-fps", "75.46", "--json"),
     ("simulate", "--altitude-ft", "1000", "--airspeed-fps", "75.46", "--maneuver", "doublet",
-     "--surface", "delta_ob", "--amplitude-deg", "1", "--duration-s", "1", "--rate-hz", "100"),
+     "--surface", "delta_ob", "--amplitude-deg", "1", "--duration-s", "2", "--rate-hz", "100",
+     "--structural-sensors"),
 ])
 def test_geri_commands_run(capsys, tmp_path, argv):
+    """trim and simulate take --vehicle geri; the log carries its surfaces and six accelerometers."""
     extra = ("--out", str(tmp_path / "geri.csv")) if argv[0] == "simulate" else ()
     code, out, err = run(capsys, argv[0], "--vehicle", "geri", *argv[1:], *extra)
     assert code == 0, err
+    if argv[0] == "trim":
+        d = json.loads(out)
+        assert list(d["controls_deg"]) == ["delta_mid", "delta_ob"] and len(d["eta"]) == 6
+    else:
+        from ffad_opt.flightlog import read_log
+
+        log = read_log(tmp_path / "geri.csv")
+        assert list(log.channels)[:3] == ["delta_mid", "delta_ob", "thrust"]
+        assert [c for c in log.channels if c.startswith("accel_")] == [f"accel_{s}" for s in STATIONS]
+        # the outboard doublet (1 deg from 1 s, 0.2 s pulses) reaches the log in rad
+        assert np.max(np.abs(log.channels["delta_ob"])) == pytest.approx(math.radians(1.0), rel=1e-9)
 
 
 # ---------------------------------------------------------------- bad input on the new paths
