@@ -97,6 +97,11 @@ class OEProblemSpec:
     #: ``[outputs] units = { V = "m/s", ... }`` (optional): the unit of each output in the
     #: record, printed with the residual RMS
     output_units: Mapping[str, str] = field(default_factory=dict)
+    #: ``[reference]`` (model ``"vehicle-linear"``: vehicle, airspeed_fps, altitude_ft;
+    #: :mod:`.vehicle_linear`) as given, checked when the problem is run
+    reference: Mapping[str, Any] = field(default_factory=dict)
+    #: ``[conditioning]`` (:class:`~.conditioning.Conditioning`; default: none)
+    conditioning: Any = None
 
     @property
     def free(self) -> tuple[str, ...]:
@@ -230,7 +235,7 @@ def load_problem(source: str | Path) -> OEProblemSpec:
     from .problem_segments import METHOD_TABLES, parse_method_tables, parse_segments
 
     c.keys(raw, "", ("problem", "data", "initial_state", "parameters", "outputs", "estimation",
-                     "segments") + METHOD_TABLES, ("problem", "data", "parameters"))
+                     "segments", "reference", "conditioning") + METHOD_TABLES, ("problem", "data", "parameters"))
 
     pr = raw["problem"]
     c.keys(pr, "problem", ("name", "model", "description"), ("name", "model"))
@@ -250,6 +255,10 @@ def load_problem(source: str | Path) -> OEProblemSpec:
 
                 return signal_from_spec(v, f"{path}: {key}")
             return c.int_(v, key, 1)
+        if isinstance(v, Mapping):   # {column = "q_radps", unit = "rad/s"}: converted on reading
+            from .record_units import column_from_spec
+
+            return column_from_spec(v, f"{path}: {key}")
         return c.str_(v, key)
 
     for sub in ("inputs", "outputs"):
@@ -302,8 +311,13 @@ def load_problem(source: str | Path) -> OEProblemSpec:
             hi = c.num(b[1], f"{key}.bounds[1]")
             if not lo < hi:
                 raise c.fail(f"{key}.bounds", f"lower {lo} must be below upper {hi}")
-        start = c.num(spec["start"], f"{key}.start")
-        if not lo <= start <= hi:
+        if spec["start"] == "vehicle":   # model vehicle-linear: the vehicle file's value (nan here)
+            if model != "vehicle-linear":
+                raise c.fail(f"{key}.start", "'vehicle' is a start value of problem.model = 'vehicle-linear' only")
+            start = math.nan
+        else:
+            start = c.num(spec["start"], f"{key}.start")
+        if not (math.isnan(start) or lo <= start <= hi):
             raise c.fail(f"{key}.start", f"start {start} lies outside bounds [{lo}, {hi}]")
         unit = c.str_(spec["unit"], f"{key}.unit") if "unit" in spec else ""
         params.append(ParameterSpec(pname, start, free, lo, hi, unit))
@@ -352,7 +366,14 @@ def load_problem(source: str | Path) -> OEProblemSpec:
     optimizer = c.str_(est.get("optimizer", legacy or "gauss-newton"), "estimation.optimizer", _OPTIMIZERS)
     if legacy and "optimizer" in est and optimizer != legacy:
         raise c.fail("estimation.optimizer", f"{optimizer!r} contradicts estimation.method = {legacy!r}")
+    from .conditioning import parse_conditioning
+
+    ref = raw.get("reference", {})
+    if not isinstance(ref, Mapping):
+        raise c.fail("reference", "must be a table")
+    conditioning = parse_conditioning(raw.get("conditioning"), str(path))
     return OEProblemSpec(
+        reference=types.MappingProxyType(dict(ref)), conditioning=conditioning,
         path=path.resolve(), name=name, model=model, description=description, data=data,
         parameters=tuple(params), x0=types.MappingProxyType(x0), estimate_x0=est_x0,
         outputs=fit, weights=types.MappingProxyType(weights), output_bias=bias,

@@ -47,10 +47,20 @@ def load_problem_data(spec: OEProblemSpec, shared: str | Path | None = None):
         except Exception as exc:  # pandas raises many types
             raise FlightLogError(f"{path}: cannot read CSV ({exc})") from None
         linenos = tuple(range(2, len(frame) + 2))
-        for k, col in {**spec.data.inputs, **spec.data.outputs}.items():
-            if col not in frame.columns:
-                raise FlightLogError(f"{path}: column {col!r} ({k}) not in the header")
-        get = lambda col: frame[col].to_numpy(float)  # noqa: E731
+        from .record_units import UnitColumn, to_internal
+
+        tc = {} if spec.data.time_column is None else {"time": spec.data.time_column}
+        for k, col in {**spec.data.inputs, **spec.data.outputs, **tc}.items():
+            if str(col) not in frame.columns:
+                raise FlightLogError(f"{path}: column {str(col)!r} ({k}) not in the header")
+
+        def get(col):
+            try:
+                v = frame[str(col)].to_numpy(float)
+            except (TypeError, ValueError):
+                raise FlightLogError(f"{path}: column {str(col)!r} is not numeric") from None
+            # a {column, unit} entry: converted to the tool's units (record_units)
+            return v * to_internal(col.unit)[0] if isinstance(col, UnitColumn) else v
     n = len(get(next(iter(spec.data.inputs.values()))))
     if spec.data.time_column is not None:
         tcol = get(spec.data.time_column)
