@@ -7,6 +7,10 @@ The logs are flown below it at 3000 ft, 36, 40 and 43 KTAS: orthogonal multisine
 delta2..delta4, light Dryden turbulence, sensor noise, structural accelerometers.  Each log
 gets a JSON sidecar (how it was made, truth values); ``campaign.json`` records the spec, the
 logs in flight order, the truth's changes and its BFF/BT, and the default model's prediction.
+The files go through the commands' writer (ffad_opt.output_files): an existing file needs
+--force, two logs with one name (--speeds-kt 40,40) or an unwritable OUTDIR are refused in one
+line (exit 2) before anything is simulated, and a failure or Ctrl-C (exit 130) leaves no file
+half-written and no directory behind.
 
 Usage: python scripts/make_campaign.py OUTDIR [--seed 1] [--speeds-kt 36,40,43] [--altitude-ft 3000]
        [--turbulence 1.0] [--amplitude-deg 1.5] [--duration-s 20] [--noise-scale 1] [--force]
@@ -48,6 +52,9 @@ def main(argv=None) -> int:
     except FfadError as exc:
         print(f"make_campaign: error: {exc}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:   # the writer has removed its temporary files and any directory it made
+        print("make_campaign: interrupted", file=sys.stderr)
+        return 130
     t, dflt = m["truth"]["flutter"], m["default_prediction"]["flutter"]
     print(f"wrote {len(m['logs'])} logs to {args.outdir}: {', '.join(x['log'] for x in m['logs'])}")
     for g in ("eta1", "eta2"):

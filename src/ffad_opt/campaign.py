@@ -24,7 +24,7 @@ from pathlib import Path
 from ffad_opt.errors import InputError
 from ffad_opt.units import KT_TO_FPS
 
-__all__ = ["DEFAULT_FREE", "TRUTH_FACTORS", "CampaignSpec", "coverage_task", "log_seed", "predict_campaign",
+__all__ = ["DEFAULT_FREE", "TRUTH_FACTORS", "CampaignSpec", "coverage_task", "log_seed", "log_stems", "predict_campaign",
            "simulate_campaign", "truth_flutter", "truth_vehicle", "write_campaign"]
 
 TRUTH_FACTORS = {"C_Q1_alpha": 1.15, "zeta1": 0.70, "omega1": 0.95}
@@ -115,31 +115,48 @@ def truth_flutter(vehicle, altitude_ft: float, speed_range_kt=(30.0, 120.0)) -> 
             for p in res.points}
 
 
-def write_campaign(spec: CampaignSpec, outdir, force: bool = False) -> dict:
-    """Write the logs (CSV + JSON sidecar each), ``truth.json`` and ``campaign.json`` into ``outdir``.
+def log_stems(spec: CampaignSpec) -> list[str]:
+    """File stems of the campaign's logs (``campaign_3000ft_40kt``), in flight order; two logs
+    whose names coincide (``--speeds-kt 40,40``) are refused in one line."""
+    stems = [f"campaign_{spec.altitude_ft:g}ft_{kt:g}kt" for kt in spec.speeds_kt]
+    for k, stem in enumerate(stems):
+        if stem in stems[:k]:
+            first = stems.index(stem)
+            raise InputError(f"campaign speeds {', '.join(f'{v:g}' for v in spec.speeds_kt)} kt: logs {first + 1} "
+                             f"and {k + 1} ({spec.speeds_kt[first]:g} and {spec.speeds_kt[k]:g} kt) would both be "
+                             f"written to {stem}.csv; give distinct speeds")
+    return stems
+
+
+def write_campaign(spec: CampaignSpec, outdir, force: bool = False, option: str = "OUTDIR") -> dict:
+    """Write the logs (CSV + JSON sidecar each) and ``campaign.json`` into ``outdir``.
 
     ``campaign.json``: the spec, the log files in flight order, the truth's parameter changes and
     its BFF/BT at the campaign altitude, and the default (base) vehicle's prediction.
+
+    Files go through the commands' writer (:class:`ffad_opt.output_files.OutputFiles`): every
+    target is checked before the simulation (an existing file needs ``force``; the base
+    vehicle's files are never overwritten; ``outdir`` must be creatable and writable), then all
+    are staged and moved into place together, so an error or Ctrl-C leaves nothing half-written
+    and removes ``outdir`` again when this call created it.  ``option``: how the messages name
+    the place.
     """
+    from ffad_opt.output_files import OutputFiles
     from ffad_opt.vehicle import load_vehicle
 
     outdir = Path(outdir)
     if outdir.exists() and not outdir.is_dir():
         raise InputError(f"{outdir}: exists and is not a directory")
-    outdir.mkdir(parents=True, exist_ok=True)
+    stems = log_stems(spec)
     base = load_vehicle(spec.base_vehicle)
     truth = truth_vehicle(spec, base)
-    names = [f"campaign_{spec.altitude_ft:g}ft_{kt:g}kt" for kt in spec.speeds_kt]
-    for f in [outdir / "campaign.json"] + [outdir / f"{s}.{e}" for s in names for e in ("csv", "json")]:
-        if f.exists() and not force:
-            raise InputError(f"{f}: exists (use --force to overwrite)")
+    writes = OutputFiles(force=force, reads=base.files)
+    targets = [outdir / f"{s}.{e}" for s in stems for e in ("csv", "json")] + [outdir / "campaign.json"]
+    for f in targets:
+        writes.check(f, option, make_dirs=True)
     logs = simulate_campaign(spec, truth)
-    files = []
-    for kt, stem, res in zip(spec.speeds_kt, names, logs):
-        csv, side = outdir / f"{stem}.csv", outdir / f"{stem}.json"
-        res.write(csv)
-        side.write_text(json.dumps(res.provenance(), indent=2, default=float) + "\n")
-        files.append({"log": csv.name, "sidecar": side.name, "airspeed_kt": kt, "seed": res.seed})
+    files = [{"log": f"{stem}.csv", "sidecar": f"{stem}.json", "airspeed_kt": kt, "seed": res.seed}
+             for kt, stem, res in zip(spec.speeds_kt, stems, logs)]
     manifest = {
         "spec": spec.as_dict(),
         "logs": files,
@@ -149,7 +166,12 @@ def write_campaign(spec: CampaignSpec, outdir, force: bool = False) -> dict:
                   "flutter": truth_flutter(truth, spec.altitude_ft)},
         "default_prediction": {"vehicle": base.name, "flutter": truth_flutter(base, spec.altitude_ft)},
     }
-    (outdir / "campaign.json").write_text(json.dumps(manifest, indent=2) + "\n")
+    with writes.writing() as w:   # staged, then moved into place together
+        for stem, res in zip(stems, logs):
+            w.add(outdir / f"{stem}.csv", res.write, option, make_dirs=True)
+            w.add(outdir / f"{stem}.json", json.dumps(res.provenance(), indent=2, default=float) + "\n", option,
+                  make_dirs=True)
+        w.add(outdir / "campaign.json", json.dumps(manifest, indent=2) + "\n", option, make_dirs=True)
     return manifest
 
 

@@ -4,7 +4,7 @@ Rules (issue 10, "Files destroyed"), for every file a command writes (flight log
 model exports, JSON/CSV results, plots):
 
 * a file the command **reads** (its vehicle TOML and the files that one ``extends``, its flight
-  log, problem file, ...) is never overwritten, whatever the path spelling: the target is
+  log, problem file and every record that names, a log's JSON sidecar, ...) is never overwritten, whatever the path spelling: the target is
   compared by ``(st_dev, st_ino)`` with every input, so symlinks and hard links are caught;
 * an **existing** file is replaced only with ``--force``; a directory never;
 * the target's directory must exist (or be creatable, for plot directories) and be writable:
@@ -35,6 +35,7 @@ deterministically.
 from __future__ import annotations
 
 import contextlib
+import filecmp
 import os
 import signal
 import tempfile
@@ -57,6 +58,23 @@ def file_identity(path) -> tuple[int, int] | None:
     except (OSError, ValueError):
         return None
     return st.st_dev, st.st_ino
+
+
+def same_data(a, b) -> bool:
+    """True when ``a`` and ``b`` hold the same bytes: one file (:func:`file_identity`: another
+    spelling, a symlink or a hard link) or a byte-identical copy.  False when either cannot be
+    read.  Used to refuse data given twice (``identify A.csv A.csv``, ``envelope``)."""
+    ia, ib = file_identity(a), file_identity(b)
+    if ia is None or ib is None:
+        return False
+    if ia == ib:
+        return True
+    try:
+        if not (os.path.isfile(a) and os.path.isfile(b)) or os.path.getsize(a) != os.path.getsize(b):
+            return False
+        return filecmp.cmp(a, b, shallow=False)
+    except OSError:
+        return False
 
 
 def _why(exc: OSError) -> str:

@@ -37,7 +37,7 @@ def run(args) -> int:
     from ffad_opt.envelope_report import PLOT_STEM, format_envelope, plot_envelope
     from ffad_opt.errors import InputError
     from ffad_opt.flutter import parse_speed_range
-    from ffad_opt.output_files import file_identity
+    from ffad_opt.output_files import same_data
 
     free = tuple(n.strip() for n in args.free.split(",") if n.strip())
     if not free:
@@ -48,20 +48,19 @@ def run(args) -> int:
     plot_dir = Path(args.plot) if args.plot else None
     if plot_dir is not None and plot_dir.exists() and not plot_dir.is_dir():
         raise InputError(f"--plot {plot_dir}: exists and is not a directory")
-    seen = {}
-    for lg in args.logs:
+    for i, lg in enumerate(args.logs):
         p = Path(lg)
         if p.is_dir():
             raise InputError(f"{lg}: is a directory, not a flight log")
         if not p.is_file():
             raise InputError(f"{lg}: no such flight log")
-        key = file_identity(p)
-        if key in seen:
-            raise InputError(f"{lg}: the same flight log as {seen[key]} (given twice, it would count "
+        first = next((a for a in args.logs[:i] if same_data(a, lg)), None)
+        if first is not None:   # the same file (any spelling, symlink, hard link) or a copy
+            raise InputError(f"{lg}: the same flight log as {first} (given twice, it would count "
                              "its data twice and make the intervals too narrow)")
-        seen[key] = lg
     vehicle = load(args)
-    writes = outputs(args, *vehicle.files, *args.logs)
+    sidecars = [Path(lg).with_suffix(".json") for lg in args.logs]   # read for the truth and turbulence
+    writes = outputs(args, *vehicle.files, *args.logs, *sidecars)
     if plot_dir is not None:
         for ext in ("png", "svg"):
             writes.check(plot_dir / f"{PLOT_STEM}.{ext}", "--plot", make_dirs=True)

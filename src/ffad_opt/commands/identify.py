@@ -137,6 +137,23 @@ def _check_args(args):
         raise InputError(f"--airspeed-fps must be positive, got {args.airspeed_fps}")
 
 
+def _check_distinct_logs(logs) -> None:
+    """FFAD logs are each a segment of their own: one given twice (another spelling, a symlink,
+    a hard link or a byte-identical copy) would be estimated as two independent records and its
+    standard errors come out too small by sqrt 2."""
+    import os
+
+    from ffad_opt.errors import InputError
+    from ffad_opt.output_files import same_data
+
+    for i, lg in enumerate(logs):
+        first = next((a for a in logs[:i] if same_data(a, lg)), None)
+        if first is not None:
+            what = "" if os.path.abspath(first) == os.path.abspath(lg) else f" (the same flight log as {first})"
+            raise InputError(f"{lg}: given twice{what}: its data would count twice and the standard errors come "
+                             "out too small by sqrt 2; give each log once")
+
+
 def _load_spec(args):
     from pathlib import Path
 
@@ -149,14 +166,17 @@ def _load_spec(args):
 
 
 def _outputs(args, spec):
-    """The writer of this run (inputs: the log, the problem file, the vehicle files) and the
-    --plot files, checked before the estimation starts."""
+    """The writer of this run (inputs, never overwritten: the logs, the problem file and every
+    record it names, the vehicle files) and the --plot / --residuals-out files, checked before
+    the estimation starts."""
     from pathlib import Path
 
     from ffad_opt.commands._common import outputs
     from ffad_opt.vehicle import load_vehicle
 
-    reads = [*args.logs, args.problem, spec.path if spec is not None else None, *load_vehicle(args.vehicle).files]
+    records = spec.record_paths() if spec is not None else ()
+    reads = [*args.logs, args.problem, spec.path if spec is not None else None, *records,
+             *load_vehicle(args.vehicle).files]
     writes = outputs(args, *reads)
     for name in PLOT_FILES if args.plot else ():
         writes.check(Path(args.plot) / name, "--plot", make_dirs=True)
@@ -223,6 +243,8 @@ def run(args) -> int:
     _check_args(args)
     spec = _load_spec(args)
     args.log = args.logs[0] if len(args.logs) == 1 else (", ".join(args.logs) or None)
+    if spec is None or spec.model == "ffad":   # problem-file records: problem_segments.load_segments
+        _check_distinct_logs(args.logs)
     writes = _outputs(args, spec)
     with _NativeStdoutToStderr(bool(args.json)):
         if spec is None or spec.model == "ffad":

@@ -11,6 +11,7 @@ key; so do missing required keys and values of the wrong type.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import os
 import tomllib
@@ -135,6 +136,25 @@ class OEProblemSpec:
             raise InputError(f"{self.path}: data.root = 'shared' but no shared directory found "
                              "(set FFAD_SHARED or place 'shared' next to the repository)")
         return base / f
+
+    def record_paths(self, shared: str | Path | None = None) -> tuple[Path, ...]:
+        """Every flight record the file names (``data.file`` and each ``[[segments]]`` file), as
+        paths; one whose shared directory cannot be found is left out (reading it fails later
+        with its own message).  The ``identify`` command never overwrites any of them."""
+        entries = [(self.data.file, self.data.root)]
+        entries += [(s.file or self.data.file, s.root or self.data.root) for s in self.segments]
+        out: list[Path] = []
+        for file, root in entries:
+            if not file:
+                continue
+            one = dataclasses.replace(self, data=dataclasses.replace(self.data, file=file, root=root), segments=())
+            try:
+                p = one.data_path(shared)
+            except InputError:
+                continue
+            if p not in out:
+                out.append(p)
+        return tuple(out)
 
 
 # --------------------------------------------------------------------------------------------

@@ -23,6 +23,8 @@ those states, ``values`` -> ``"fixed"``, neither -> ``"first-sample"``.
 from __future__ import annotations
 
 import dataclasses
+import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -32,7 +34,7 @@ import numpy as np
 from ffad_opt.errors import IdentificationError, InputError
 
 __all__ = ["SegmentSpec", "SEGMENT_KEYS", "METHOD_TABLES", "parse_segments", "parse_method_tables",
-           "segments_from_files", "load_segments", "base_problem", "run_spec"]
+           "segments_from_files", "check_distinct_data", "load_segments", "base_problem", "run_spec"]
 
 SEGMENT_KEYS = ("name", "file", "root", "variable", "rows", "x0", "x0_values", "x0_from",
                 "estimate_x0", "bias")
@@ -159,16 +161,51 @@ def segments_from_files(spec, files: Sequence[str | Path]):
     return dataclasses.replace(spec, segments=segs)
 
 
+def _segment_spec(spec, seg: SegmentSpec):
+    """The one-record problem of segment ``seg`` (its file, root and variable)."""
+    data = dataclasses.replace(spec.data, file=seg.file or spec.data.file, root=seg.root or spec.data.root,
+                               variable=seg.variable if seg.variable is not None else spec.data.variable)
+    return dataclasses.replace(spec, data=data, segments=())
+
+
+def check_distinct_data(spec, shared=None) -> None:
+    """Refuse (one line) two segments reading the same data: the same record (another
+    spelling, a symlink, a hard link or a byte-identical copy; for a ``.mat`` file the same
+    variable) with overlapping ``rows``.  Estimated as independent records such data would count
+    twice and the standard errors come out too small by sqrt 2.  Disjoint rows of one record
+    are legitimate segments."""
+    from ffad_opt.output_files import same_data
+
+    seen = []
+    for seg in spec.segments:
+        sub = _segment_spec(spec, seg)
+        try:
+            path = sub.data_path(shared)
+        except InputError:
+            continue   # no shared directory: load_problem_data says so
+        variable = sub.data.variable or Path(os.path.realpath(path)).stem
+        first, last = seg.rows if seg.rows is not None else (1, math.inf)
+        for name2, path2, var2, first2, last2 in seen:
+            if var2 == variable and max(first, first2) <= min(last, last2) and same_data(path2, path):
+                where = str(path2) if path2 == path else f"{path2} and {path}"
+                rows = ("" if seg.rows is None and last2 == math.inf else
+                        f", rows {max(first, first2)}-{min(last, last2) if min(last, last2) < math.inf else 'end'}")
+                raise InputError(f"{spec.path}: segments {name2!r} and {seg.name!r} read the same data ({where}"
+                                 f"{rows}): given twice, it would count twice and the standard errors come out "
+                                 "too small by sqrt 2; give each record once (or disjoint rows of one record)")
+        seen.append((seg.name, path, variable, first, last))
+
+
 def load_segments(spec, model, shared=None):
-    """``[(name, t, u, y, SegmentSpec)]`` of the segments (inputs in model order)."""
+    """``[(name, t, u, y, SegmentSpec)]`` of the segments (inputs in model order); the same data
+    in two segments is refused (:func:`check_distinct_data`)."""
     from .problem_data import load_problem_data
 
+    check_distinct_data(spec, shared)
     inputs = tuple(spec.data.inputs)
     out = []
     for seg in spec.segments:
-        data = dataclasses.replace(spec.data, file=seg.file or spec.data.file, root=seg.root or spec.data.root,
-                                   variable=seg.variable if seg.variable is not None else spec.data.variable)
-        sub = dataclasses.replace(spec, data=data, segments=())
+        sub = _segment_spec(spec, seg)
         t, u, y = load_problem_data(sub, shared)
         if seg.rows is not None:
             first, last = seg.rows
