@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -183,7 +182,7 @@ def check_distinct_data(spec, shared=None) -> None:
             path = sub.data_path(shared)
         except InputError:
             continue   # no shared directory: load_problem_data says so
-        variable = sub.data.variable or Path(os.path.realpath(path)).stem
+        variable = sub.data.variable if sub.data.format == "mat" else None   # None: the file's default
         first, last = seg.rows if seg.rows is not None else (1, math.inf)
         for name2, path2, var2, first2, last2 in seen:
             if var2 == variable and max(first, first2) <= min(last, last2) and same_data(path2, path):
