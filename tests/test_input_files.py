@@ -338,7 +338,7 @@ def test_make_campaign_base_vehicle_is_never_overwritten(tmp_path, which):
     before = (vdir / which).read_bytes()
     alias(tmp_path / "camp" / "campaign.json", vdir / which, "hardlink")
     spec = CampaignSpec(speeds_kt=(36.0,), duration_s=2.0, base_vehicle=str(vdir / "v.toml"))
-    with pytest.raises(InputError, match=r"campaign\.json: output is the input file .*ffad-as-printed|v\.toml"):
+    with pytest.raises(InputError, match=r"campaign\.json: output is the input file"):
         write_campaign(spec, tmp_path / "camp", force=True)
     assert (vdir / which).read_bytes() == before
 
