@@ -204,10 +204,14 @@ class _Checker:
                 raise InputError(f"{self.path}: missing required key "
                                  f"{(prefix + '.' if prefix else '') + k!r}")
 
-    def num(self, v, key: str) -> float:
+    def num(self, v, key: str, finite: bool = True) -> float:
+        """A number; ``finite``: not NaN or infinite (else: not NaN, e.g. a bound)."""
         if isinstance(v, bool) or not isinstance(v, (int, float)):
             raise self.fail(key, f"must be a number, got {v!r}")
-        return float(v)
+        v = float(v)
+        if math.isnan(v) or (finite and math.isinf(v)):
+            raise self.fail(key, f"must be a finite number, got {v}")
+        return v
 
     def int_(self, v, key: str, minimum: int | None = None) -> int:
         if isinstance(v, bool) or not isinstance(v, int):
@@ -246,6 +250,8 @@ def load_problem(source: str | Path) -> OEProblemSpec:
         raise InputError(f"{path}: not a text (UTF-8) TOML problem file") from None
     except OSError as exc:
         raise InputError(f"{path}: cannot read ({exc.strerror or exc})") from None
+    if isinstance(raw, dict) and "vehicle" in raw and "problem" not in raw:
+        raise InputError(f"{path}: a vehicle data file, not a problem file; give it as --vehicle {source}")
     c = _Checker(path)
     from .problem_segments import METHOD_TABLES, parse_method_tables, parse_segments
 
@@ -318,8 +324,8 @@ def load_problem(source: str | Path) -> OEProblemSpec:
             b = spec["bounds"]
             if not isinstance(b, list) or len(b) != 2:
                 raise c.fail(f"{key}.bounds", f"must be [lower, upper], got {b!r}")
-            lo = c.num(b[0], f"{key}.bounds[0]")
-            hi = c.num(b[1], f"{key}.bounds[1]")
+            lo = c.num(b[0], f"{key}.bounds[0]", finite=False)   # -inf / inf: unbounded
+            hi = c.num(b[1], f"{key}.bounds[1]", finite=False)
             if not lo < hi:
                 raise c.fail(f"{key}.bounds", f"lower {lo} must be below upper {hi}")
         start = c.num(spec["start"], f"{key}.start")
@@ -348,6 +354,8 @@ def load_problem(source: str | Path) -> OEProblemSpec:
         weights[k] = c.num(v, f"outputs.weights.{k}")
         if weights[k] < 0:
             raise c.fail(f"outputs.weights.{k}", f"must be >= 0, got {weights[k]}")
+    if set(weights) >= set(fit) and not any(weights[o] > 0 for o in fit):
+        raise c.fail("outputs.weights", "every fitted output has weight 0: nothing would be fitted")
     bias = c.names(out.get("bias", []), "outputs.bias")
     for o in bias:
         if o not in fit:
@@ -372,6 +380,9 @@ def load_problem(source: str | Path) -> OEProblemSpec:
     optimizer = c.str_(est.get("optimizer", legacy or "gauss-newton"), "estimation.optimizer", _OPTIMIZERS)
     if legacy and "optimizer" in est and optimizer != legacy:
         raise c.fail("estimation.optimizer", f"{optimizer!r} contradicts estimation.method = {legacy!r}")
+    tol = c.num(est.get("tol", 1e-4), "estimation.tol")
+    if not tol > 0:
+        raise c.fail("estimation.tol", f"must be positive, got {tol}")
     return OEProblemSpec(
         path=path.resolve(), name=name, model=model, description=description, data=data,
         parameters=tuple(params), x0=types.MappingProxyType(x0), estimate_x0=est_x0,
@@ -380,7 +391,7 @@ def load_problem(source: str | Path) -> OEProblemSpec:
         method=method, optimizer=optimizer, segments=segments,
         method_options=types.MappingProxyType(parse_method_tables(raw, path)),
         max_iter=c.int_(est.get("max_iter", 50), "estimation.max_iter", 1),
-        tol=c.num(est.get("tol", 1e-4), "estimation.tol"),
+        tol=tol,
         start_mode=c.str_(est.get("start", "given"), "estimation.start", _STARTS),
         integration=c.str_(est.get("integration", "rk4"), "estimation.integration", ("rk4",)),
         input_interpolation=c.str_(est.get("input_interpolation", "mean"),

@@ -23,6 +23,8 @@ def load_problem_data(spec: OEProblemSpec, shared: str | Path | None = None):
     from .hfb320 import check_time_column, read_table
 
     path = spec.data_path(shared)
+    if path.is_dir():
+        raise FlightLogError(f"{spec.path}: flight record {path} is a directory")
     if not path.is_file():
         raise FlightLogError(f"{spec.path}: flight record {path} not found")
     if spec.data.format in ("columns", "mat"):

@@ -11,18 +11,60 @@ from typing import Mapping, Sequence
 
 from ffad_opt.errors import IdentificationError, InputError
 
-__all__ = ["build_problem_model", "apply_overrides", "multistart_boxes", "identify_problem"]
+__all__ = ["build_problem_model", "check_model_names", "apply_overrides", "multistart_boxes", "identify_problem"]
 
 
 def build_problem_model(spec):
-    """The :class:`~.model.OutputErrorModel` named by ``spec.model`` (not ``"ffad"``)."""
+    """The :class:`~.model.OutputErrorModel` named by ``spec.model`` (not ``"ffad"``), with the
+    problem file's names checked against it (:func:`check_model_names`)."""
     from .problem import default_model_factories
 
     fac = default_model_factories()
     if spec.model not in fac:
         raise InputError(f"{spec.path}: problem.model: unknown model {spec.model!r}; "
                          f"known: {', '.join(sorted(fac) + ['ffad'])}")
-    return fac[spec.model]()
+    model = fac[spec.model]()
+    check_model_names(spec, model)
+    return model
+
+
+def check_model_names(spec, model) -> None:
+    """One line naming the file and key of the first name the model does not have: a parameter,
+    a data input (they must be exactly the model's inputs) or output, an initial state, a
+    segment's states.  (The schema is model-agnostic, so this is checked once the model is known.)"""
+    import difflib
+
+    def unknown(key, name, valid, what):
+        close = difflib.get_close_matches(name, list(valid), n=3, cutoff=0.6)
+        hint = f"did you mean {', '.join(close)}?" if close else f"{what}s are {', '.join(valid)}"
+        return InputError(f"{spec.path}: {key}: model {model.name!r} has no {what} {name!r}; {hint}")
+
+    for p in spec.parameters:
+        if p.name not in model.params:
+            raise unknown(f"parameters.{p.name}", p.name, model.params, "parameter")
+    for k in spec.data.inputs:
+        if k not in model.inputs:
+            raise unknown(f"data.inputs.{k}", k, model.inputs, "input")
+    missing = [k for k in model.inputs if k not in spec.data.inputs]
+    if missing:
+        raise InputError(f"{spec.path}: data.inputs: no column for the model input(s) {', '.join(missing)} "
+                         f"of model {model.name!r}")
+    for k in spec.data.outputs:
+        if k not in model.outputs:
+            raise unknown(f"data.outputs.{k}", k, model.outputs, "output")
+    for k in spec.x0:
+        if k not in model.states:
+            raise unknown(f"initial_state.values.{k}", k, model.states, "state")
+    for k in spec.estimate_x0:
+        if k not in model.states:
+            raise unknown("initial_state.estimate", k, model.states, "state")
+    for i, seg in enumerate(spec.segments, 1):
+        for k in list(seg.x0_values or {}) + list(seg.estimate_x0 or ()):
+            if k not in model.states:
+                raise unknown(f"segments[{i}]", k, model.states, "state")
+        for k in seg.bias or ():
+            if k not in spec.outputs:
+                raise InputError(f"{spec.path}: segments[{i}].bias: output {k!r} is not in outputs.fit")
 
 
 def apply_overrides(spec, model, log=None, *, free: Sequence[str] | None = None,

@@ -108,6 +108,9 @@ def parse_segments(raw, path, roots: Sequence[str], data_file: str | None) -> tu
             if not isinstance(vals, Mapping) or not all(
                     isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals.values()):
                 raise _fail(path, f"{key}.x0_values", "must be a table state = number")
+            bad = [k for k, v in vals.items() if not math.isfinite(v)]
+            if bad:
+                raise _fail(path, f"{key}.x0_values.{bad[0]}", f"must be a finite number, got {vals[bad[0]]}")
             vals = {k: float(v) for k, v in vals.items()}
         est = _names(path, f"{key}.estimate_x0", s["estimate_x0"]) if "estimate_x0" in s else None
         if est is not None and x0 not in (None, "estimate"):
