@@ -77,12 +77,12 @@ class _Progress:
             self.stream.flush()
 
 
-def _solve(vehicle_name, alts, speed, residualize, truncate, args, progress, ident=None):
+def _solve(vehicle_name, alts, speed, residualize, truncate, args, progress, ident=None, vehicle=None):
     from ffad_opt.eom import build_model
     from ffad_opt.flutter import FlutterSolver
     from ffad_opt.vehicle import load_vehicle
 
-    vehicle = load_vehicle(vehicle_name)
+    vehicle = vehicle if vehicle is not None else load_vehicle(vehicle_name)
     if ident is not None:
         vehicle = vehicle.with_params(dict(zip(ident.names, ident.estimates)), note=f"identified ({ident.path})")
     solver = FlutterSolver(build_model(vehicle), residualize, truncate, include_phugoid=args.include_phugoid)
@@ -186,19 +186,26 @@ def run(args) -> int:
             for ext in ("png", "svg"):
                 writes.check(plot_dir / f"{stem}.{ext}", "--plot", make_dirs=True)
 
-    ident = None
+    ident = id_vehicle = id_check = None
     if args.identified is not None:
         from ffad_opt.flutter.uncertainty import read_identified
         from ffad_opt.vehicle import load_vehicle
 
-        ident = read_identified(args.identified, load_vehicle(args.vehicle).name, args.covariance)
+        from ffad_opt.vehicle_record import read_identified_vehicle
+
+        base = load_vehicle(args.vehicle)
+        ident = read_identified(args.identified, base.name, args.covariance)
+        # the vehicle identified: --vehicle checked against the ID file's record, its overrides applied
+        id_vehicle, id_check = read_identified_vehicle(args.identified, base, args.vehicle)
+        if not id_check["verified"]:
+            print(f"ffad-opt flutter-boundary: warning: {id_check['warning']}", file=sys.stderr)
     elif args.monte_carlo or args.workers is not None or args.scheduler is not None:
         raise InputError("--monte-carlo / --workers / --scheduler need --identified ID.json")
 
     show = (not args.json) and len(alts) > 1 and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
     bar = _Progress(sys.stderr, "flutter-boundary") if show else None
     try:
-        solver, result = _solve(args.vehicle, alts, speed, residualize, truncate, args, bar, ident)
+        solver, result = _solve(args.vehicle, alts, speed, residualize, truncate, args, bar, ident, id_vehicle)
         other = None
         if args.compare:
             if bar is not None:
@@ -234,6 +241,8 @@ def run(args) -> int:
 
     if args.json:
         out = uncertain.as_dict() if uncertain is not None else result.as_dict()
+        if id_check is not None:
+            out["identified"]["vehicle_record"] = id_check
         if other is not None:
             out["compare"] = other.as_dict()
         if csv_path is not None:
@@ -246,7 +255,10 @@ def run(args) -> int:
         if uncertain is not None:
             from ffad_opt.flutter.uncertainty import format_intervals
 
+            from ffad_opt.vehicle_record import record_summary_line
+
             print(format_intervals(uncertain))
+            print(record_summary_line(id_check))
         if other is not None:
             print()
             print(format_table(other))

@@ -298,7 +298,8 @@ def _run_ffad_logs(args, spec, logs=None):
 
     d0 = ident.data
     info = {
-        "model": "ffad", "vehicle": vehicle.name, "log": list(args.logs),
+        "model": "ffad", "vehicle": vehicle.name, "vehicle_record": _vehicle_record(args, spec, prob),
+        "log": list(args.logs),
         "problem": str(spec.path) if spec is not None else None,
         "samples": int(sum(len(d.t) for d in d0)),
         "sample_rate_hz": float(1.0 / (d0[0].t[1] - d0[0].t[0])),
@@ -320,6 +321,19 @@ def _run_ffad_logs(args, spec, logs=None):
     return dict(result=ident.result, ms=None, t=np.concatenate([d.t for d in d0]), info=info,
                 notes=list(prob.notes) + list(ident.notes), units=OUTPUT_UNITS,
                 param_units=parameter_units(vehicle), title=f"FFAD ({vehicle.name}) from " + (f"{len(logs)} logs" if len(logs) > 1 else str(args.logs[0])))
+
+
+def _vehicle_record(args, spec, prob) -> dict:
+    """The record of the vehicle identified (ffad_opt.vehicle_record): the --vehicle file as
+    loaded, then --set, then the fixed values of an explicit problem file (identify_log's order)."""
+    from ffad_opt.commands._common import parse_assignments
+    from ffad_opt.vehicle import load_vehicle
+    from ffad_opt.vehicle_record import vehicle_record
+
+    groups = [("--set", parse_assignments(args.set, "--set"))] if getattr(args, "set", None) else []
+    if prob.fixed:
+        groups.append((f"problem {spec.path}", prob.fixed))
+    return vehicle_record(load_vehicle(args.vehicle), args.vehicle, groups)
 
 
 def _read_ffad_log(args, path):
@@ -367,6 +381,7 @@ def _run_ffad(args, spec):
     info = {
         "model": "ffad",
         "vehicle": vehicle.name,
+        "vehicle_record": _vehicle_record(args, spec, prob),
         "log": str(args.log),
         "problem": str(spec.path) if spec is not None else None,
         "samples": int(len(d.t)),

@@ -63,11 +63,25 @@ def estimate_filter_problem(prob: FilterProblem, start: Mapping[str, float] | No
     theta = prob.feasible_start(prob.start_vector(start))
     theta_start = theta.copy()
     history, iterations, n_eval, elapsed, stalls = [], 0, 0, 0.0, 0
+    frozen_after = None   # the iteration (continuous numbering) after which R was frozen
     r_tol = 10.0 * tol
     for _ in range(max(1, max_iter)):
+        calls = prob.relax_calls
         res = estimate_problem(prob, prob.start_values(theta), max_iter=max(1, max_iter - iterations),
                                tol=tol, optimizer=optimizer, max_halvings=max_halvings)
-        history.extend(res.history if not history else res.history[1:])
+        rows = list(res.history)
+        if history:
+            # a repetition starts where the last one ended, with the R update (relax call) that
+            # the engine makes after every non-final step: its row 0 is the previous last row's
+            # theta after that update, so it takes that row's place (det R after the step and
+            # the R update, like every engine row but the last) and the numbering continues
+            history[-1] = dataclasses.replace(history[-1], cost=rows[0].cost)
+        history.extend(dataclasses.replace(h, iteration=h.iteration + iterations)
+                       for h in (rows[1:] if history else rows))
+        if prob.frozen and frozen_after is None:
+            # relax call 1 of this run follows its row 0 (table iteration `iterations`), call
+            # k + 1 follows its step k
+            frozen_after = iterations + max(0, prob.frozen - calls - 1)
         iterations += res.iterations
         n_eval += res.n_evaluations
         elapsed += res.elapsed
@@ -82,6 +96,9 @@ def estimate_filter_problem(prob: FilterProblem, start: Mapping[str, float] | No
     message = res.message if converged or not res.converged else (
         f"{res.message}, but the filter R differs from the innovation covariance by "
         f"{mismatch:.1e} (relative) after {iterations} iterations")
+    if frozen:
+        message = (f"R relaxation diverged, R frozen after iteration {frozen_after} (mismatch {mismatch:.1e}); "
+                   + message)
     warnings = tuple(w for w in res.warnings if not w.startswith("not converged"))
     if not converged:
         warnings += (f"not converged: {message}",)
@@ -90,17 +107,17 @@ def estimate_filter_problem(prob: FilterProblem, start: Mapping[str, float] | No
     frozen_note = ()
     if frozen:
         frozen_note = (f"the R relaxation diverged (R and the innovation covariance drifted apart "
-                       f"three iterations in a row): R frozen after iteration {frozen - 1}, so the "
+                       f"three iterations in a row): R frozen after iteration {frozen_after}, so the "
                        f"estimate is optimal for that R, not the relaxation's fixed point (mismatch "
                        f"{mismatch:.1e}); the process-noise model may not fit the data (e.g. a gust "
                        "slower than the record)",)
     params = {n: dataclasses.replace(p, initial=float(v)) for (n, p), v in zip(res.params.items(), theta_start)}
     res = dataclasses.replace(res, history=tuple(history), iterations=iterations, n_evaluations=n_eval,
                               elapsed=elapsed, converged=converged, message=message, warnings=warnings,
-                              params=types.MappingProxyType(params))
+                              params=types.MappingProxyType(params), r_frozen_after=frozen_after)
     res = final_restoration(prob, res, optimizer)
-    if frozen_note:
-        res = dataclasses.replace(res, warnings=tuple(res.warnings) + frozen_note)
+    if frozen_note:   # (engine.finish of the restoration builds a new result: set again)
+        res = dataclasses.replace(res, warnings=tuple(res.warnings) + frozen_note, r_frozen_after=frozen_after)
     return noise_as_std(prob, res)
 
 

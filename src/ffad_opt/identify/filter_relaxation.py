@@ -80,6 +80,11 @@ class FilterRelaxation:
             self._state["R"] = r
 
     @property
+    def relax_calls(self) -> int:
+        """How many times :meth:`relax` has been called since the last :meth:`reset`."""
+        return int(self._state.get("n_relax", 0))
+
+    @property
     def frozen(self) -> int | None:
         """The relaxation call at which the divergence guard froze ``R`` (None: not frozen)."""
         return self._state.get("frozen")

@@ -9,7 +9,7 @@ display unit, internal unit)), optional ``param_units``, ``title``, ``plots``,
 """
 from __future__ import annotations
 
-__all__ = ["clean", "unit_of", "report_json", "print_report"]
+__all__ = ["clean", "unit_of", "status", "report_json", "print_report"]
 
 _DEG = 57.29577951308232
 
@@ -40,6 +40,16 @@ def unit_of(units, name: str) -> str:
     return units.get(name) or units.get(name.split("[", 1)[0], "model units")
 
 
+def status(result) -> str:
+    """``converged`` / ``NOT converged``, or, when the filter-error R relaxation diverged and R
+    was frozen, ``converged for a frozen R (...)``: optimal for that R only, not plain converged."""
+    s = "converged" if result.converged else "NOT converged"
+    k = getattr(result, "r_frozen_after", None)
+    if k is not None:
+        s += (" for a frozen R" if result.converged else "") + f" (R relaxation diverged; R frozen after iteration {k})"
+    return s
+
+
 def report_json(report) -> dict:
     r = report["result"]
     units = report["units"]
@@ -55,6 +65,8 @@ def report_json(report) -> dict:
         "covariance": {"names": list(r.names), "cramer_rao": r.covariance,
                        "corrected": r.covariance_corrected},
         "converged": bool(r.converged),
+        "status": status(r),
+        "r_frozen_after_iteration": getattr(r, "r_frozen_after", None),
         "cost": r.cost,
         "iterations": int(r.iterations),
         "residual_rms": dict(r.rms),
@@ -97,6 +109,11 @@ def print_report(report) -> None:
                  f"{info['reference_airspeed_fps']:.3f} ft/s; RK4 substeps {info['substeps']}"
                  f"{', compiled' if info['jit'] else ''}")
     print(line)
+    vr = info.get("vehicle_record")
+    if vr:   # which vehicle was identified (ffad_opt.vehicle_record)
+        ov = "; overrides " + ", ".join(f"{o['name']} = {o['value']:g} ({o['from']})" for o in vr["overrides"]) \
+            if vr["overrides"] else ""
+        print(f"  vehicle {vr['name']} ({vr['file']}; parameters sha256 {vr['parameters_sha256'][:12]}){ov}")
     for sg in info.get("segments", ()):
         cond = (f", {sg['reference_altitude_ft']:.1f} ft, {sg['reference_airspeed_fps']:.3f} ft/s"
                 if "reference_altitude_ft" in sg else "")
@@ -106,7 +123,7 @@ def print_report(report) -> None:
         print(f"  initial state: V {x0['V']:.3f} ft/s, alpha {x0['alpha'] * _DEG:.4f} deg, theta "
               f"{x0['theta'] * _DEG:.4f} deg, h {x0['h']:.1f} ft, eta "
               + ", ".join(f"{x0[f'eta{i}']:.3e}" for i in (1, 2, 3)))
-    print(f"  {r.method}: {'converged' if r.converged else 'NOT converged'} after {r.iterations} iterations "
+    print(f"  {r.method}: {status(r)} after {r.iterations} iterations "
           f"({r.message}); cost det(R) {r.cost:.6e}; {r.n_evaluations} evaluations, {r.elapsed:.3f} s")
     w = max([len(n) for n in r.names] + [9])
     print()

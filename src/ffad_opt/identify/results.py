@@ -82,6 +82,9 @@ class EstimationResult:
     #: segment lengths of the stacked residuals (one entry for one record) and segment names
     lengths: tuple[int, ...] = ()
     segment_names: tuple[str, ...] = ()
+    #: filter error: the iteration after which the divergence guard froze the R relaxation
+    #: (the estimate is then optimal for that R, not the relaxation's fixed point); None: not frozen
+    r_frozen_after: int | None = None
 
     def __getitem__(self, name: str) -> ParameterEstimate:
         try:
