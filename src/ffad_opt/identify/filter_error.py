@@ -97,7 +97,7 @@ def estimate_filter_problem(prob: FilterProblem, start: Mapping[str, float] | No
         f"{res.message}, but the filter R differs from the innovation covariance by "
         f"{mismatch:.1e} (relative) after {iterations} iterations")
     if frozen:
-        message = (f"R relaxation diverged, R frozen after iteration {frozen_after} (mismatch {mismatch:.1e}); "
+        message = (f"R relaxation diverged: R frozen after iteration {frozen_after}, mismatch {mismatch:.1e}; "
                    + message)
     warnings = tuple(w for w in res.warnings if not w.startswith("not converged"))
     if not converged:

@@ -41,13 +41,12 @@ def unit_of(units, name: str) -> str:
 
 
 def status(result) -> str:
-    """``converged`` / ``NOT converged``, or, when the filter-error R relaxation diverged and R
-    was frozen, ``converged for a frozen R (...)``: optimal for that R only, not plain converged."""
-    s = "converged" if result.converged else "NOT converged"
-    k = getattr(result, "r_frozen_after", None)
-    if k is not None:
-        s += (" for a frozen R" if result.converged else "") + f" (R relaxation diverged; R frozen after iteration {k})"
-    return s
+    """``converged`` / ``NOT converged``, or ``converged for a frozen R`` when the filter-error R
+    relaxation diverged and R was frozen (optimal for that R only; the message says after which
+    iteration)."""
+    if not result.converged:
+        return "NOT converged"
+    return "converged" if getattr(result, "r_frozen_after", None) is None else "converged for a frozen R"
 
 
 def report_json(report) -> dict:
