@@ -65,6 +65,9 @@ def _schema() -> tuple[str, ...]:
 PARAMETER_NAMES: tuple[str, ...] = _schema()
 _POSITIVE = {"weight_lbf", "Iyy_lbin2", "S_ft2", "b_ft", "cbar_ft", "mass_scale", "inertia_scale",
              "modal_force_scale", "alpha_max_deg", "delta_max_deg", "CT_max"} | {f"omega{i}" for i in range(1, 4)} | {f"M{i}" for i in range(1, 4)}
+_DAMPING = {f"zeta{i}" for i in range(1, 4)}
+"""Modal damping ratios: |zeta| < 1 (an elastic mode oscillates in vacuo; the flutter branches
+are named from these in-vacuo roots, ffad_opt.flutter.tracking)."""
 _VEHICLE_KEYS = {"name", "description", "reference", "elevator", "thrust_model", "extends"}
 _ENTRY_KEYS = {"value", "unit", "source"}
 
@@ -112,6 +115,9 @@ class Vehicle:
                 raise VehicleDataError(f"{self.path or self.name}: parameters.{n} must be a finite number, got {v!r}")
             if n in _POSITIVE and v <= 0:
                 raise VehicleDataError(f"{self.path or self.name}: parameters.{n} must be positive, got {v!r}")
+            if n in _DAMPING and not abs(v) < 1:
+                raise VehicleDataError(f"{self.path or self.name}: parameters.{n} = {v!r}: a modal damping ratio "
+                                       "must be between -1 and 1 (an oscillating mode)")
         for s in STATIONS:
             y, half = self.params[f"accel_{s}_y_ft"], 0.5 * self.params["b_ft"]
             if abs(y) > half:
@@ -140,7 +146,10 @@ class Vehicle:
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise VehicleDataError(f"{note}: {k} must be a finite number, got {v!r}")
             if k in _POSITIVE and v <= 0:
-                raise VehicleDataError(f"{note}: {k} must be positive, got {v!r}")
+                raise VehicleDataError(f"{note}: {k} must be positive, got {float(v)!r}")
+            if k in _DAMPING and not abs(v) < 1:
+                raise VehicleDataError(f"{note}: {k} = {float(v)!r}: a modal damping ratio must be between -1 and 1 "
+                                       "(an oscillating mode)")
         params = dict(self.params)
         params.update({k: float(v) for k, v in overrides.items()})
         sources = dict(self.sources)

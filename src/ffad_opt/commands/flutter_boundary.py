@@ -79,14 +79,23 @@ class _Progress:
 
 def _solve(vehicle_name, alts, speed, residualize, truncate, args, progress, ident=None, vehicle=None):
     from ffad_opt.eom import build_model
+    from ffad_opt.errors import FfadError, InputError
     from ffad_opt.flutter import FlutterSolver
     from ffad_opt.vehicle import load_vehicle
 
     vehicle = vehicle if vehicle is not None else load_vehicle(vehicle_name)
     if ident is not None:
-        vehicle = vehicle.with_params(dict(zip(ident.names, ident.estimates)), note=f"identified ({ident.path})")
-    solver = FlutterSolver(build_model(vehicle), residualize, truncate, include_phugoid=args.include_phugoid)
-    result = solver.boundary(alts, speed, sweep_points=args.sweep_points, resweep=args.resweep, progress=progress)
+        vehicle = vehicle.with_params(dict(zip(ident.names, map(float, ident.estimates))),
+                                      note=f"--identified {ident.path}: estimate")
+    try:
+        solver = FlutterSolver(build_model(vehicle), residualize, truncate, include_phugoid=args.include_phugoid)
+        result = solver.boundary(alts, speed, sweep_points=args.sweep_points, resweep=args.resweep, progress=progress)
+    except FfadError as exc:
+        if ident is None:
+            raise
+        est = ", ".join(f"{n} = {v:.6g}" for n, v in zip(ident.names, ident.estimates))
+        raise InputError(f"--identified {ident.path}: the vehicle with its estimates ({est}) cannot be solved: "
+                         f"{exc}") from None
     return solver, result
 
 
@@ -197,8 +206,6 @@ def run(args) -> int:
         ident = read_identified(args.identified, base.name, args.covariance)
         # the vehicle identified: --vehicle checked against the ID file's record, its overrides applied
         id_vehicle, id_check = read_identified_vehicle(args.identified, base, args.vehicle)
-        if not id_check["verified"]:
-            print(f"ffad-opt flutter-boundary: warning: {id_check['warning']}", file=sys.stderr)
     elif args.monte_carlo or args.workers is not None or args.scheduler is not None:
         raise InputError("--monte-carlo / --workers / --scheduler need --identified ID.json")
 
@@ -267,4 +274,6 @@ def run(args) -> int:
                   "restabilizations)")
         if files:
             print(f"wrote {len(files)} plot files to {plot_dir}: {', '.join(f.name for f in files)}")
+    if id_check is not None and not id_check["verified"]:   # (after the run: an error stays one line)
+        print(f"ffad-opt flutter-boundary: warning: {id_check['warning']}", file=sys.stderr)
     return 0

@@ -46,6 +46,9 @@ COVARIANCE_KINDS = {"corrected": "corrected", "cramer-rao": "cramer_rao"}
 """CLI name -> JSON key of the identify ``covariance`` field."""
 NUISANCE_PREFIXES = ("x0_", "bias_")
 NUISANCE_NAMES = ("thrust_offset",)
+MAX_COVARIANCE_ENTRY = 1e100
+"""Largest covariance entry read (a number no estimate's variance reaches; beyond it the delta
+method's ``g^T C g`` and the eigen-factor overflow)."""
 DRAWS_PER_TASK = 25
 """Monte Carlo draws per Dask task (fixed: the chunking never depends on the worker count)."""
 
@@ -93,6 +96,9 @@ def check_psd(C: np.ndarray, where: str) -> None:
     scale = float(np.abs(C).max()) if C.size else 0.0
     if not np.all(np.isfinite(C)):
         raise InputError(f"{where}: covariance has non-finite entries")
+    if scale > MAX_COVARIANCE_ENTRY:   # its quadratic forms and eigenvalues would overflow
+        raise InputError(f"{where}: covariance has an entry of {scale:.3g}, beyond any variance of vehicle "
+                         f"parameters (limit {MAX_COVARIANCE_ENTRY:g})")
     if np.abs(C - C.T).max(initial=0.0) > 1e-8 * max(scale, 1e-300):
         raise InputError(f"{where}: covariance is not symmetric")
     w = np.linalg.eigvalsh(0.5 * (C + C.T)) if C.size else np.zeros(0)
@@ -113,6 +119,8 @@ def read_identified(path, vehicle_name: str, kind: str = "corrected") -> Identif
         raise InputError(f"{where}: cannot read ({exc.strerror or exc})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"{where}: not a JSON file ({exc})") from None
+    except RecursionError:   # nested too deeply for the decoder
+        raise InputError(f"{where}: not a JSON file (nested too deeply)") from None
     if not isinstance(doc, dict):
         raise InputError(f"{where}: expected the JSON object written by identify --json")
     model = doc.get("model")
