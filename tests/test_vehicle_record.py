@@ -193,3 +193,20 @@ def test_old_id_file_without_record_is_applied_with_a_warning(capsys, ids, tmp_p
     bff = next(p for p in d["points"] if p["genesis_mode"] == "eta1")
     # as before the record existed: the estimates in the stock vehicle
     assert bff["speed_ktas"] == pytest.approx(_bff_ktas(load_vehicle("ffad").with_params(_estimates(idp))), abs=1e-9)
+
+
+def test_envelope_predicts_with_the_vehicle_it_identified_and_records_it(capsys, ids):
+    """envelope identifies and applies the estimates in one run: with --vehicle EDITED.toml the
+    prediction is EDITED.toml's with the estimates (the same solver by hand, 1e-9 kt), not the
+    stock vehicle's (>1 kt away: omega2 100 instead of 117.8 rad/s), and its JSON records it."""
+    code, out, err = _run(capsys, ["envelope", str(LOG), "--free", "CL_alpha", "--max-iter", "2", "--json",
+                                   "--vehicle", str(ids["edited"])])
+    assert code == 0, err
+    d = json.loads(out)
+    est = d["steps"][0]["estimates"]
+    bff = d["steps"][0]["prediction"]["eta1"]["speed_ktas"]
+    assert bff == pytest.approx(_bff_ktas(load_vehicle(ids["edited"]).with_params(est)), abs=1e-9)
+    assert abs(bff - _bff_ktas(load_vehicle("ffad").with_params(est))) > 1.0
+    rec = d["vehicle_record"]
+    assert rec["file"] == str(ids["edited"].resolve()) and rec["overrides"] == []
+    assert rec["parameters_sha256"] == parameters_sha256(load_vehicle(ids["edited"]))

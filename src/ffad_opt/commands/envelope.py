@@ -78,7 +78,11 @@ def run(args) -> int:
         with writes.writing() as w:   # staged, then moved into place: no partial files on failure
             files = plot_envelope(env, plot_dir, writer=w)
     if args.json:
+        from ffad_opt.vehicle import load_vehicle
+        from ffad_opt.vehicle_record import vehicle_record
+
         d = env.as_dict()
+        d["vehicle_record"] = vehicle_record(load_vehicle(args.vehicle), args.vehicle)   # identified and predicted on
         if files:
             d["plots"] = [str(f) for f in files]
         print_json(d)
