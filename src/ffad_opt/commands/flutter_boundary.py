@@ -199,7 +199,6 @@ def run(args) -> int:
     if args.identified is not None:
         from ffad_opt.flutter.uncertainty import read_identified
         from ffad_opt.vehicle import load_vehicle
-
         from ffad_opt.vehicle_record import read_identified_vehicle
 
         base = load_vehicle(args.vehicle)
@@ -261,7 +260,6 @@ def run(args) -> int:
         print(format_table(result))
         if uncertain is not None:
             from ffad_opt.flutter.uncertainty import format_intervals
-
             from ffad_opt.vehicle_record import record_summary_line
 
             print(format_intervals(uncertain))
