@@ -88,6 +88,12 @@ def _is_positive_name(name: str) -> bool:
     return (name[:5] == "omega" and name[5:].isdigit()) or (name[:1] == "M" and name[1:].isdigit())
 
 
+def _is_damping_name(name: str) -> bool:
+    """Modal damping ratios zeta<i>: |zeta| < 1 (an elastic mode oscillates in vacuo; the flutter
+    branches are named from these in-vacuo roots, ffad_opt.flutter.tracking)."""
+    return name[:4] == "zeta" and name[4:].isdigit()
+
+
 def check_layout(n_modes, surfaces, stations, where: str = "vehicle") -> tuple[int, tuple, tuple]:
     """Validate a layout (modes >= 1, unique identifier names); one-line VehicleDataError."""
     if not isinstance(n_modes, int) or isinstance(n_modes, bool) or n_modes < 1:
@@ -173,6 +179,9 @@ class Vehicle:
                 raise VehicleDataError(f"{self.path or self.name}: parameters.{n} must be a finite number, got {v!r}")
             if _is_positive_name(n) and v <= 0:
                 raise VehicleDataError(f"{self.path or self.name}: parameters.{n} must be positive, got {v!r}")
+            if _is_damping_name(n) and not abs(v) < 1:
+                raise VehicleDataError(f"{self.path or self.name}: parameters.{n} = {v!r}: a modal damping ratio "
+                                       "must be between -1 and 1 (an oscillating mode)")
         for s in stations:
             y, half = self.params[f"accel_{s}_y_ft"], 0.5 * self.params["b_ft"]
             if abs(y) > half:
@@ -205,7 +214,10 @@ class Vehicle:
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise VehicleDataError(f"{note}: {k} must be a finite number, got {v!r}")
             if _is_positive_name(k) and v <= 0:
-                raise VehicleDataError(f"{note}: {k} must be positive, got {v!r}")
+                raise VehicleDataError(f"{note}: {k} must be positive, got {float(v)!r}")
+            if _is_damping_name(k) and not abs(v) < 1:
+                raise VehicleDataError(f"{note}: {k} = {float(v)!r}: a modal damping ratio must be between -1 and 1 "
+                                       "(an oscillating mode)")
         params = dict(self.params)
         params.update({k: float(v) for k, v in overrides.items()})
         sources = dict(self.sources)
