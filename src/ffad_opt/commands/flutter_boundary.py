@@ -33,7 +33,8 @@ def add_arguments(parser) -> None:
                         help="also solve for another vehicle (e.g. ffad-as-printed) and report it beside")
     parser.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     parser.add_argument("--csv", metavar="FILE", default=None,
-                        help="write the flutter points and the restabilizations (column direction) as CSV")
+                        help="write the flutter points, the restabilizations and the branches unstable at the "
+                             "lower range limit (column direction) as CSV")
     parser.add_argument("--plot", metavar="DIR", default=None,
                         help="write V-g-f, root-locus and boundary plots (PNG and SVG) into DIR")
     parser.add_argument("--plot-altitude-ft", type=float, default=None, metavar="FT",
@@ -48,8 +49,14 @@ def add_arguments(parser) -> None:
                        help="which covariance of the ID file (default: corrected)")
     ident.add_argument("--confidence", type=float, default=0.95, metavar="P",
                        help="confidence level of the intervals (default: 0.95)")
-    ident.add_argument("--monte-carlo", type=int, default=0, metavar="N",
-                       help="also re-solve the boundary at N parameter draws and report sample quantiles")
+    ident.add_argument("--accept-unconverged", action="store_true",
+                       help="predict from an identification that did not converge (refused otherwise; the output "
+                            "then carries a warning)")
+    ident.add_argument("--monte-carlo", type=int, default=None, metavar="N",
+                       help="also re-solve the boundary at N parameter draws and report sample quantiles "
+                            "(N >= 10 / (1 - confidence): 200 at 95 %%)")
+    ident.add_argument("--accept-long-run", action="store_true",
+                       help="run a Monte Carlo estimated above 1 h or 2 GB (refused otherwise)")
     ident.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo draws (default: 0)")
     ident.add_argument("--workers", type=int, default=None, metavar="N",
                        help="Monte Carlo on a local Dask cluster of N worker processes (default: the CPUs; "
@@ -101,7 +108,16 @@ def format_table(result) -> str:
             lines.append(f"{p.altitude_ft:>11g}  {p.branch:<13} {p.genesis_mode:<12} {p.speed_ktas:>9.3f} "
                          f"{p.speed_keas:>9.3f} {p.speed_fps:>9.3f} {p.frequency_radps:>8.3f} {p.frequency_hz:>7.3f}"
                          + _marks(p))
-    missing = [h for h in result.altitudes_ft if not any(p.altitude_ft == h for p in result.points)]
+    if result.range_limits:
+        lo = result.speed_range_kt[0]
+        lines.append(f"unstable at the lower range limit {lo:g} KTAS (flutter onset at or below it, outside the range; "
+                     "speed, frequency at the limit):")
+        for r in result.range_limits:
+            lines.append(f"{r.altitude_ft:>11g}  {r.branch:<13} {r.genesis_mode:<12} {r.speed_ktas:>9.3f} "
+                         f"{r.speed_keas:>9.3f} {r.speed_fps:>9.3f} {r.frequency_radps:>8.3f} {r.frequency_hz:>7.3f}  "
+                         f"{r.kind}" + _marks(r))
+    missing = [h for h in result.altitudes_ft
+               if not any(p.altitude_ft == h for p in result.points + result.range_limits)]
     if not result.points:
         lines.append(result.message())
     elif missing:
@@ -120,7 +136,8 @@ def format_table(result) -> str:
         for d in divs:
             lines.append(f"{d['altitude_ft']:>11g}  {'divergence':<26} {d['speed_ktas']:>9.3f} {d['speed_keas']:>9.3f} "
                          f"{d['speed_fps']:>9.3f}")
-    if any(p.beyond_static_divergence or p.trim_limits_exceeded for p in result.points + result.restabilizations):
+    if any(p.beyond_static_divergence or p.trim_limits_exceeded for p in result.points + result.restabilizations
+           + result.range_limits):
         lines.append("  [D] beyond static divergence, [T] trim limits exceeded: outside the model's valid range")
     for s in result.singularities:
         lines.append(f"note: at {s['altitude_ft']:g} ft, {s['speed_ktas']:.3f} KTAS ({s['speed_keas']:.3f} KEAS) the "
@@ -136,17 +153,20 @@ def _marks(p) -> str:
 
 
 def csv_text(result) -> str:
-    """The flutter points and restabilizations (column ``direction``), by altitude and speed."""
+    """The flutter points, restabilizations and branches unstable at the lower range limit (column
+    ``direction``: destabilizing, restabilizing, or the ``kind`` of the range-limit record, whose
+    speed is the lower limit), by altitude and speed."""
     import csv
     import io
 
     fh = io.StringIO()
     w = csv.writer(fh, lineterminator="\n")
     w.writerow(CSV_COLUMNS)
-    for p in sorted(result.points + result.restabilizations, key=lambda p: (p.altitude_ft, p.speed_fps)):
+    rows = result.points + result.restabilizations + result.range_limits
+    for p in sorted(rows, key=lambda p: (p.altitude_ft, p.speed_fps)):
         d = p.as_dict()
         d["trim_limits_exceeded"] = "; ".join(d["trim_limits_exceeded"])
-        w.writerow([repr(d[c]) if isinstance(d[c], float) else d[c] for c in CSV_COLUMNS])
+        w.writerow([repr(d[c]) if isinstance(d.get(c), float) else d.get(c, "") for c in CSV_COLUMNS])
     return fh.getvalue()
 
 
@@ -191,9 +211,18 @@ def run(args) -> int:
         from ffad_opt.flutter.uncertainty import read_identified
         from ffad_opt.vehicle import load_vehicle
 
-        ident = read_identified(args.identified, load_vehicle(args.vehicle).name, args.covariance)
-    elif args.monte_carlo or args.workers is not None or args.scheduler is not None:
+        ident = read_identified(args.identified, load_vehicle(args.vehicle).name, args.covariance,
+                                accept_unconverged=args.accept_unconverged)
+    elif args.monte_carlo is not None or args.workers is not None or args.scheduler is not None:
         raise InputError("--monte-carlo / --workers / --scheduler need --identified ID.json")
+    elif args.accept_unconverged or args.accept_long_run:
+        raise InputError("--accept-unconverged / --accept-long-run apply to --identified ID.json only")
+    if args.identified is not None and args.monte_carlo is not None:
+        from ffad_opt.flutter.uncertainty import check_draws
+
+        check_draws(args.monte_carlo, args.confidence)   # before the boundary is solved
+    elif args.accept_long_run:
+        raise InputError("--accept-long-run applies to --monte-carlo N only")
 
     show = (not args.json) and len(alts) > 1 and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
     bar = _Progress(sys.stderr, "flutter-boundary") if show else None
@@ -213,10 +242,15 @@ def run(args) -> int:
         from ffad_opt.flutter.uncertainty import identified_intervals
 
         mc_bar = StderrProgress("flutter-boundary --monte-carlo") if args.monte_carlo and sys.stderr.isatty() else None
+
+        def notify(line):
+            print(f"ffad-opt flutter-boundary: {line}", file=sys.stderr, flush=True)
+
         try:
             units = dict(solver.fm.model.vehicle.units)
             uncertain = identified_intervals(solver, result, ident, args.confidence, args.monte_carlo, args.seed,
-                                             args.workers, args.scheduler, mc_bar, units=units)
+                                             args.workers, args.scheduler, mc_bar, units=units,
+                                             accept_long_run=args.accept_long_run, notify=notify)
         finally:
             if mc_bar is not None:
                 mc_bar.close()
@@ -251,8 +285,9 @@ def run(args) -> int:
             print()
             print(format_table(other))
         if csv_path is not None:
+            extra = (f", {len(result.range_limits)} unstable at the lower range limit" if result.range_limits else "")
             print(f"wrote {csv_path} ({len(result.points)} flutter points, {len(result.restabilizations)} "
-                  "restabilizations)")
+                  f"restabilizations{extra})")
         if files:
             print(f"wrote {len(files)} plot files to {plot_dir}: {', '.join(f.name for f in files)}")
     return 0

@@ -8,6 +8,10 @@ flutter boundary versus altitude.  Every figure is written as PNG and SVG.
   pressure root locus of Figs 9-10), one line per branch labelled by its genesis mode, dots at
   evenly spaced speeds, flutter crossings marked.
 * ``boundary``: flutter speed (KTAS solid, KEAS dashed) and frequency versus altitude, per branch.
+
+A branch already unstable at the lower end of the speed range (``result.range_limits``) is drawn
+as a ``<`` marker at the lower limit on the V-g-f and boundary figures, with its kind written
+beside it: its onset is at or below that speed.
 """
 from __future__ import annotations
 
@@ -92,6 +96,12 @@ def vgf_plot(sw, result, directory: Path, stem: str = "flutter-vgf", writer=None
     for p in [q for q in result.restabilizations if q.altitude_ft == sw.altitude_ft]:
         c = COLORS.get(p.genesis_mode, "k")
         ax1.plot(p.speed_ktas, 0.0, "s", mfc="none", mec=c, ms=7, mew=1.5)
+    for r in [q for q in getattr(result, "range_limits", []) if q.altitude_ft == sw.altitude_ft]:
+        c = COLORS.get(r.genesis_mode, "k")
+        ax1.plot(r.speed_ktas, r.damping_g, "<", color=c, ms=10)
+        ax2.plot(r.speed_ktas, r.frequency_hz, "<", color=c, ms=10)
+        ax1.annotate(f"{r.kind} {r.speed_ktas:g} kt", (r.speed_ktas, r.damping_g), textcoords="offset points",
+                     xytext=(8, 4), fontsize=8, color=c, fontweight="bold")
     div = _divergence_at(result, sw.altitude_ft)
     if div is not None and div["speed_ktas"] <= hi:
         for ax in (ax1, ax2):
@@ -109,7 +119,8 @@ def vgf_plot(sw, result, directory: Path, stem: str = "flutter-vgf", writer=None
     ax2.set_ylabel("frequency, Hz")
     right = ax2.secondary_yaxis("right", functions=(lambda f: f * 2 * np.pi, lambda w: w / (2 * np.pi)))
     right.set_ylabel("frequency, rad/s")
-    ax2.set_xlabel("true airspeed, kt (o flutter onset, square restabilization)")
+    ax2.set_xlabel("true airspeed, kt (o flutter onset, square restabilization, < unstable at the lower range "
+                   "limit: onset at or below it)")
     ax2.grid(alpha=0.3)
     fig.suptitle(f"V-g-f: {result.vehicle}, {result.model}, {sw.altitude_ft:g} ft", y=1.04)
     out = _save(fig, directory, stem, writer)
@@ -191,12 +202,27 @@ def boundary_plot(result, directory: Path, stem: str = "flutter-boundary", inter
         ax1.plot([p.speed_ktas for p in pts], h, "-o", color=c, ms=3, label=f"{NAMES.get(lab, lab)} KTAS")
         ax1.plot([p.speed_keas for p in pts], h, "--", color=c, label=f"{NAMES.get(lab, lab)} KEAS")
         ax2.plot([p.frequency_radps for p in pts], h, "-o", color=c, ms=3, label=NAMES.get(lab, lab))
+    limits = getattr(result, "range_limits", [])
+    for nlab, lab in enumerate(sorted({r.genesis_mode for r in limits})):
+        rs = sorted((r for r in limits if r.genesis_mode == lab), key=lambda r: r.altitude_ft)
+        c = COLORS.get(lab, "k")
+        ax1.plot([r.speed_ktas for r in rs], [r.altitude_ft for r in rs], "<", color=c, ms=8,
+                 label=f"{NAMES.get(lab, lab)} unstable at {rs[0].speed_ktas:g} kt (range limit)")
+        ax2.plot([r.frequency_radps for r in rs], [r.altitude_ft for r in rs], "<", color=c, ms=8)
     divs = sorted(getattr(result, "divergence", []), key=lambda d: d["altitude_ft"])
     if divs:
         ax1.plot([d["speed_ktas"] for d in divs], [d["altitude_ft"] for d in divs], "-.", color="k", lw=1.2,
                  label="static divergence KTAS (trim unstable above)")
     if not result.points:
         ax1.text(0.5, 0.5, result.message(), transform=ax1.transAxes, ha="center", fontsize=9, wrap=True)
+    for nlab, lab in enumerate(sorted({r.genesis_mode for r in limits})):
+        rs = [r for r in limits if r.genesis_mode == lab]
+        hs = sorted(r.altitude_ft for r in rs)
+        where = (", ".join(f"{h:g}" for h in hs) + " ft") if len(hs) <= 6 else \
+            f"{hs[0]:g}-{hs[-1]:g} ft ({len(hs)} altitudes)"
+        fig.text(0.5, 0.965 - 0.03 * nlab, f"{rs[0].branch}: {rs[0].kind} {rs[0].speed_ktas:g} kt at {where} "
+                 "(flutter onset at or below it, not in the range)",
+                 ha="center", fontsize=9, color="tab:red")
     ax1.set_xlabel("flutter speed, kt (solid KTAS, dashed KEAS)")
     ax1.set_ylabel("altitude, ft")
     ax2.set_xlabel("flutter frequency, rad/s")
@@ -204,7 +230,7 @@ def boundary_plot(result, directory: Path, stem: str = "flutter-boundary", inter
     top.set_xlabel("flutter frequency, Hz")
     for ax in (ax1, ax2):
         ax.grid(alpha=0.3)
-    if result.points or divs:   # below the axes: a legend inside covered the lines
+    if result.points or divs or limits:   # below the axes: a legend inside covered the lines
         for ax in (ax1, ax2):
             if ax.get_legend_handles_labels()[0]:
                 ax.legend(fontsize=8, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=2, frameon=False)

@@ -24,7 +24,7 @@ from ffad_opt.vehicle import PARAMETER_NAMES
 
 from .inputs import DEFAULT_SPEED_RANGE_KT, DEFAULT_SWEEP_POINTS
 from .model import NZ, FlutterModel
-from .results import BoundaryResult, FlutterPoint
+from .results import LOWER_LIMIT, WHOLE_RANGE, BoundaryResult, FlutterPoint, RangeLimitState
 from .tracking import Sweep, mac, mac_pair, sweep
 
 __all__ = ["BRANCH_NAMES", "V_TOL_FPS", "newton", "growth_slope", "FlutterSolver", "flutter_boundary"]
@@ -250,6 +250,44 @@ class FlutterSolver:
             out.append(self._unstable_count(sw.eigenvalues[k]))
         return tuple(out)
 
+    def _lower_limit_states(self, h: float, ref: Sweep, own: bool, vlo: float, range_kt: tuple, sigma: float,
+                            crossings: list) -> list:
+        """:class:`RangeLimitState` of every relevant branch unstable at the lower limit ``vlo``.
+
+        ``ref``: the sweep of this altitude (``own``) or of the altitude it was continued from
+        (same unstable counts at both range ends); for the latter the branches at ``vlo`` are
+        found again by MAC with the reference sweep's eigenvectors there (one eigen-decomposition)."""
+        fm = self.fm
+        i0 = int(np.argmin(np.abs(ref.speeds - vlo)))
+        unstable = [j for j, lab in enumerate(ref.labels) if self._relevant(lab)
+                    and ref.eigenvalues[i0, j].real > 0 and ref.eigenvalues[i0, j].imag >= -1e-9]
+        if own:
+            found = [(ref.labels[j], complex(ref.eigenvalues[i0, j]), ref.z[i0]) for j in unstable]
+        else:
+            A, Z = fm.trimmed_a(np.array([vlo]), h)
+            w, X = fm.eig(A[0])
+            found = []
+            for j in unstable:
+                M = np.where(w.imag >= -1e-9, mac(fm, ref.vectors[i0][:, [j]], X)[0], -1.0)
+                k = int(np.argmax(M))
+                if w[k].real > 0:
+                    found.append((ref.labels[j], complex(w[k]), Z[0]))
+        div = self._divergence(h)
+        out = []
+        for lab, lam, z in found:
+            cross = sorted(p.speed_ktas for p in crossings if p.altitude_ft == h and p.genesis_mode == lab)
+            kt = range_kt[0]
+            out.append(RangeLimitState(
+                altitude_ft=h, branch=BRANCH_NAMES.get(lab, lab), genesis_mode=lab,
+                kind=LOWER_LIMIT if cross else WHOLE_RANGE, speed_fps=float(vlo), speed_ktas=float(kt),
+                speed_keas=float(kt * math.sqrt(sigma)), frequency_radps=float(abs(lam.imag)),
+                frequency_hz=float(abs(lam.imag) / (2 * math.pi)), growth_rate_1ps=float(lam.real),
+                damping_g=float(2 * lam.real / max(abs(lam), 1e-300)), speed_range_kt=range_kt,
+                trim_alpha_deg=float(math.degrees(z[0])), trim_elevator_deg=float(math.degrees(z[1])),
+                beyond_static_divergence=bool(div is not None and vlo >= div["speed_fps"]),
+                trim_limits_exceeded=self._trim_limits(z), first_crossing_ktas=float(cross[0]) if cross else math.nan))
+        return out
+
     def _unstable_count(self, w) -> int:
         """Eigenvalues with Re > 0 (complex pairs once), the phugoid pair (the two of smallest
         modulus) left out unless ``include_phugoid``."""
@@ -420,6 +458,8 @@ class FlutterSolver:
         per_alt: list = [None] * N
         sing_at: list = [None] * N
         sweeps: dict = {}
+        ends_at: list = [None] * N     # unstable counts at the two range ends, per altitude
+        ref_at: list = [None] * N      # the sweep whose labels hold at each altitude's lower limit
         n_sweeps = 0
         done = 0
         k = 0
@@ -431,6 +471,7 @@ class FlutterSolver:
             sing_at[k] = []
             per_alt[k] = self._from_sweep(sw, per_alt[k - 1] if k > 0 else [], vlo, vhi, sing_at[k])
             ends_k = self._end_state(sw, vlo, vhi)
+            ends_at[k], ref_at[k] = ends_k, (sw, True)
             done = max(done, k + 1)
             if progress is not None:
                 progress(done, N)
@@ -453,6 +494,7 @@ class FlutterSolver:
                     if cnt != ends_k:
                         restart = k + 1 + i
                         break
+                    ends_at[k + 1 + i], ref_at[k + 1 + i] = cnt, (sw, False)
             for i in range(restart, j):
                 per_alt[i] = sing_at[i] = None
             k = restart
@@ -472,6 +514,11 @@ class FlutterSolver:
         points.sort(key=lambda p: (p.altitude_ft, p.speed_fps))
         restab.sort(key=lambda p: (p.altitude_ft, p.speed_fps))
         divergence = [d for d in map(self._divergence, alts) if d is not None]
+        limits = []
+        for h, ends, ref, sigma in zip(alts, ends_at, ref_at, sigmas):
+            if ends is not None and ends[0] > 0:
+                limits += self._lower_limit_states(h, ref[0], ref[1], vlo, (float(lo_kt), float(hi_kt)), sigma,
+                                                   points + restab)
         for p in points + restab:
             what = (f"at {p.altitude_ft:g} ft the {p.branch} {'flutter onset' if p.direction == 'destabilizing' else 'restabilization'}"
                     f" at {p.speed_ktas:.2f} KTAS")
@@ -482,12 +529,13 @@ class FlutterSolver:
                                       "it), outside the model's valid range")
             if p.trim_limits_exceeded:
                 self._warnings.append(f"{what}: its trim exceeds the trim limits ({'; '.join(p.trim_limits_exceeded)})")
+        self._warnings += [r.describe() for r in limits]
         res = BoundaryResult(vehicle=fm.vehicle_name, model=fm.description, states=fm.states,
                              residualize=fm.residualize, truncate=fm.truncate,
                              speed_range_kt=(float(lo_kt), float(hi_kt)), altitudes_ft=alts, points=points,
                              restabilizations=restab, stats=stats, include_phugoid=self.include_phugoid,
                              singularities=singular, warnings=list(dict.fromkeys(self._warnings)),
-                             divergence=divergence)
+                             divergence=divergence, range_limits=limits)
         if keep_sweeps:
             res.sweeps = sweeps  # type: ignore[attr-defined]
         return res

@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -48,6 +48,30 @@ NUISANCE_PREFIXES = ("x0_", "bias_")
 NUISANCE_NAMES = ("thrust_offset",)
 DRAWS_PER_TASK = 25
 """Monte Carlo draws per Dask task (fixed: the chunking never depends on the worker count)."""
+MIN_TAIL_DRAWS = 5
+"""Draws expected beyond each printed sample quantile (the np >= 5 rule of a binomial count): the
+minimum number of draws for a two-sided ``confidence`` interval is ``2 * 5 / (1 - confidence)``,
+200 at 95 % (the 2.5 % quantile then has a standard error of about 0.19 sigma, 5 % of the width)."""
+MAX_HALF_WIDTH_FRACTION = 0.10
+"""A delta-method half-width above this fraction of the point's speed (or frequency) is flagged:
+a 10 % change of the flutter speed is a 21 % change of the dynamic pressure, far outside the
+first-order (linearised) range the derivatives at the point describe."""
+MC_SECONDS_PER_DRAW = 6e-4
+MC_SECONDS_PER_DRAW_POINT = 2e-4
+MC_SECONDS_PER_TASK = 5e-3
+MC_SECONDS_CLUSTER_START = 5.0
+MC_BYTES_PER_DRAW_POINT = 64
+MC_BYTES_PER_TASK = 20_000
+MC_BYTES_PER_WORKER = 150 * 1024 ** 2
+"""Cost model of the Monte Carlo draws (:func:`monte_carlo_estimate`), measured on the loaded
+2-core machine and rounded up: CPU seconds per draw and per draw and flutter point (2000 draws:
+1.9 s for 2 points, 16.5 s for 42 points, in-process), per Dask task (one 25-draw chunk), the
+start of a local cluster (worker processes import CasADi and rebuild the re-solve functions:
+2000 draws of 2 points took 8.6 s on 2 workers); bytes per draw and point (V and omega kept,
+the quantiles' copies), per task (futures and results in flight) and per worker process."""
+MC_MAX_SECONDS = 3600.0
+MC_MAX_BYTES = 2 * 1024 ** 3
+"""Monte Carlo runs estimated above one hour or 2 GB are refused unless ``accept_long_run``."""
 
 
 # ---------------------------------------------------------------------------------- ID files
@@ -62,6 +86,7 @@ class IdentifiedParameters:
     covariance: np.ndarray
     kind: str                      # JSON key used: "corrected" or "cramer_rao"
     nuisance: tuple = ()           # names dropped (initial states, biases, thrust offset)
+    warnings: tuple = ()           # about the identification (e.g. accepted although not converged)
 
     @property
     def stderr(self) -> np.ndarray:
@@ -81,7 +106,7 @@ class IdentifiedParameters:
         return {"file": self.path, "vehicle": self.vehicle, "covariance": self.kind,
                 "parameters": [{"name": n, "estimate": float(v), "stderr": float(s), "unit": units.get(n, "-")}
                                for n, v, s in zip(self.names, self.estimates, self.stderr)],
-                "marginalised": list(self.nuisance)}
+                "marginalised": list(self.nuisance), "warnings": list(self.warnings)}
 
 
 def _is_nuisance(name: str, kind: str | None) -> bool:
@@ -101,8 +126,58 @@ def check_psd(C: np.ndarray, where: str) -> None:
                          f"largest {w.max():.3g})")
 
 
-def read_identified(path, vehicle_name: str, kind: str = "corrected") -> IdentifiedParameters:
-    """Read an ``identify --json`` file for vehicle ``vehicle_name`` (see the module doc)."""
+def convergence_warnings(doc: dict, where: str, accept_unconverged: bool = False) -> tuple:
+    """The ID file's ``converged`` flag: ``false`` (``identify`` exit status 3, the estimates are the
+    last iterate) is refused unless ``accept_unconverged``, then it is a warning; a file that does
+    not record it gets a warning."""
+    conv = doc.get("converged")
+    if conv is None:
+        return (f"{where}: the file does not record whether the identification converged (no 'converged' "
+                "field, as identify --json writes): the prediction assumes it did",)
+    if conv is True:
+        return ()
+    why = doc.get("message") if isinstance(doc.get("message"), str) else "not converged"
+    if not accept_unconverged:
+        raise InputError(f"{where}: the identification did not converge ({why}; identify exit status 3): its "
+                         "estimates are the last iterate and its covariance is not that of an estimate; identify again (more "
+                         "--max-iter) or give --accept-unconverged to predict from it anyway")
+    return (f"{where}: the identification did not converge ({why}); predicted from its last iterate because of "
+            "--accept-unconverged: the estimates and intervals are not those of a converged estimate",)
+
+
+def check_covariance_names(names, params: list, C: np.ndarray, key: str, where: str) -> None:
+    """Cross-check ``covariance.names`` against the ``parameters`` list: every estimated vehicle
+    parameter must have a row, and where a parameter records its standard error (``stderr`` for
+    ``cramer_rao``, ``stderr_corrected`` for ``corrected``) the matrix diagonal of its name must
+    give it (to 1e-6 relative) - a permuted ``names`` list or an edited matrix is refused."""
+    col = "stderr" if key == "cramer_rao" else "stderr_corrected"
+    index = {n: i for i, n in enumerate(names)}
+    for p in params:
+        if not isinstance(p, dict) or not isinstance(p.get("name"), str):
+            continue
+        n = p["name"]
+        if n not in index:
+            if n in PARAMETER_NAMES and not _is_nuisance(n, p.get("kind")):
+                raise InputError(f"{where}: parameter {n!r} has an estimate in 'parameters' but no row in "
+                                 f"covariance.names ({', '.join(names)}): the file is inconsistent")
+            continue
+        sd = p.get(col)
+        if isinstance(sd, bool) or not isinstance(sd, (int, float)) or not math.isfinite(sd):
+            continue
+        got = math.sqrt(max(float(C[index[n], index[n]]), 0.0))
+        if abs(got - float(sd)) > 1e-6 * max(abs(float(sd)), got) + 1e-300:
+            raise InputError(f"{where}: covariance.{key} does not match covariance.names: the diagonal entry of "
+                             f"{n!r} gives a standard error {got:.6g}, 'parameters' records {col} {float(sd):.6g} "
+                             "(names permuted or the matrix edited?)")
+
+
+def read_identified(path, vehicle_name: str, kind: str = "corrected",
+                    accept_unconverged: bool = False) -> IdentifiedParameters:
+    """Read an ``identify --json`` file for vehicle ``vehicle_name`` (see the module doc).
+
+    An identification that did not converge is refused unless ``accept_unconverged``
+    (:func:`convergence_warnings`); the covariance is cross-checked against the parameter list
+    (:func:`check_covariance_names`) and reindexed by name."""
     where = f"--identified {path}"
     if kind not in COVARIANCE_KINDS:
         raise InputError(f"--covariance {kind!r}: choose {' or '.join(COVARIANCE_KINDS)}")
@@ -148,7 +223,10 @@ def read_identified(path, vehicle_name: str, kind: str = "corrected") -> Identif
         if isinstance(p, dict) and isinstance(p.get("name"), str):
             est[p["name"]] = p.get("estimate")
             kinds[p["name"]] = p.get("kind")
-    return select_identified(names, est, C, vehicle_name, key, str(path), kinds, where)
+    check_covariance_names(names, params, C, key, where)
+    warns = convergence_warnings(doc, where, accept_unconverged)
+    ident = select_identified(names, est, C, vehicle_name, key, str(path), kinds, where)
+    return replace(ident, warnings=ident.warnings + warns)
 
 
 def select_identified(names, estimates, covariance, vehicle_name: str, kind: str, source: str = "",
@@ -229,13 +307,20 @@ class PointInterval:
     speed_ktas_sensitivity: dict
     frequency_radps_sensitivity: dict
     monte_carlo: dict | None = None
+    #: what is wrong with the delta-method interval (:func:`interval_checks`); empty if nothing
+    warnings: list = field(default_factory=list)
+
+    @property
+    def suspect(self) -> bool:
+        return bool(self.warnings)
 
     def as_dict(self) -> dict:
         d = {"speed_ktas_interval": self.speed_ktas_interval, "speed_keas_interval": self.speed_keas_interval,
              "frequency_radps_interval": self.frequency_radps_interval,
              "speed_ktas_stderr": self.speed_ktas_stderr, "frequency_radps_stderr": self.frequency_radps_stderr,
              "speed_ktas_sensitivity": self.speed_ktas_sensitivity,
-             "frequency_radps_sensitivity": self.frequency_radps_sensitivity}
+             "frequency_radps_sensitivity": self.frequency_radps_sensitivity,
+             "interval_suspect": self.suspect, "interval_warnings": list(self.warnings)}
         if self.monte_carlo is not None:
             d["speed_ktas_mc_interval"] = self.monte_carlo["speed_ktas_interval"]
             d["frequency_radps_mc_interval"] = self.monte_carlo["frequency_radps_interval"]
@@ -247,7 +332,88 @@ class PointInterval:
         return d
 
 
+def interval_checks(point, speed_interval, frequency_interval, speed_range_kt, divergence=None,
+                    confidence: float = 0.95) -> list:
+    """Sanity checks of a point's delta-method interval: one message per problem.
+
+    Flagged: an interval reaching below the search floor or above the ceiling of the speed range
+    (the onset could be outside the range searched, where no crossing is solved), past the static
+    divergence speed of its altitude (``divergence``: ``speed_ktas``; the model is not valid there)
+    when the point itself is below it, and a half-width above :data:`MAX_HALF_WIDTH_FRACTION` of the
+    speed or of the frequency (the linearisation is not meaningful that far)."""
+    lo, hi = speed_interval
+    wlo, whi = frequency_interval
+    floor, ceiling = speed_range_kt
+    v, w = point.speed_ktas, point.frequency_radps
+    pct = f"{100 * confidence:g} %"
+    what = f"{pct} interval [{lo:.2f}, {hi:.2f}] KTAS"
+    out = []
+    if lo < floor:
+        out.append(f"{what} reaches below the search floor {floor:g} KTAS (the onset may lie below the range "
+                   "searched; lower --speed-range-kt)")
+    if hi > ceiling:
+        out.append(f"{what} reaches above the search ceiling {ceiling:g} KTAS (raise --speed-range-kt)")
+    if divergence is not None and v < divergence["speed_ktas"] <= hi:
+        out.append(f"{what} reaches past the static divergence speed {divergence['speed_ktas']:.2f} KTAS, where "
+                   "the level trim is statically unstable and the model is not valid")
+    half = 0.5 * (hi - lo)
+    if half > MAX_HALF_WIDTH_FRACTION * abs(v):
+        out.append(f"half-width {half:.3g} kt is {100 * half / abs(v):.0f} % of the speed {v:.2f} KTAS (more than "
+                   f"{100 * MAX_HALF_WIDTH_FRACTION:g} %): the first-order (delta-method) interval is not meaningful "
+                   "that far; use --monte-carlo or more data")
+    whalf = 0.5 * (whi - wlo)
+    if whalf > MAX_HALF_WIDTH_FRACTION * abs(w):
+        out.append(f"frequency half-width {whalf:.3g} rad/s is {100 * whalf / abs(w):.0f} % of {w:.2f} rad/s (more "
+                   f"than {100 * MAX_HALF_WIDTH_FRACTION:g} %): the first-order interval is not meaningful that far")
+    return out
+
+
 # ---------------------------------------------------------------------------------- Monte Carlo
+def min_draws(confidence: float) -> int:
+    """Fewest Monte Carlo draws whose sample quantiles give a two-sided ``confidence`` interval:
+    :data:`MIN_TAIL_DRAWS` draws expected beyond each quantile (200 at 95 %, 100 at 90 %, 1000 at 99 %)."""
+    normal_quantile(confidence)
+    return int(math.ceil(2 * MIN_TAIL_DRAWS / (1.0 - confidence) - 1e-6))
+
+
+def check_draws(n_draws, confidence: float) -> int:
+    """``n_draws`` if it is a whole number of at least :func:`min_draws` (``confidence``), else
+    an :class:`InputError` naming the minimum (0 and negative numbers included: omit
+    ``--monte-carlo`` for the delta method alone)."""
+    need = min_draws(confidence)
+    if isinstance(n_draws, bool) or not isinstance(n_draws, int) or not need <= n_draws <= 10_000_000:
+        if isinstance(n_draws, int) and not isinstance(n_draws, bool) and n_draws > 10_000_000:
+            raise InputError(f"--monte-carlo {n_draws}: at most 10000000 draws")
+        raise InputError(f"--monte-carlo {n_draws!r}: the {100 * confidence:g} % interval is the "
+                         f"{50 * (1 - confidence):g} % and {50 * (1 + confidence):g} % sample quantiles, which need at "
+                         f"least {need} draws ({MIN_TAIL_DRAWS} beyond each); omit --monte-carlo for the "
+                         "delta-method interval alone")
+    return n_draws
+
+
+def monte_carlo_estimate(n_draws: int, n_points: int, workers: int) -> dict:
+    """Estimated wall time (s) and memory (bytes) of ``n_draws`` draws of ``n_points`` points on
+    ``workers`` processes (0: this process), from the cost model constants above."""
+    tasks = -(-int(n_draws) // DRAWS_PER_TASK)
+    npt = max(int(n_points), 1)
+    cpu = n_draws * (MC_SECONDS_PER_DRAW + npt * MC_SECONDS_PER_DRAW_POINT) + (tasks * MC_SECONDS_PER_TASK
+                                                                               if workers else 0.0)
+    mem = n_draws * npt * MC_BYTES_PER_DRAW_POINT
+    if workers:
+        mem += tasks * MC_BYTES_PER_TASK + workers * MC_BYTES_PER_WORKER
+    return {"draws": int(n_draws), "points": int(n_points), "tasks": int(tasks), "workers": int(workers),
+            "seconds": cpu / max(1, workers) + (MC_SECONDS_CLUSTER_START if workers else 0.0),
+            "memory_bytes": int(mem)}
+
+
+def format_estimate(e: dict) -> str:
+    t = e["seconds"]
+    when = f"{t:.0f} s" if t < 120 else (f"{t / 60:.0f} min" if t < 7200 else f"{t / 3600:.1f} h")
+    on = f"{e['workers']} worker process(es)" if e["workers"] else "this process"
+    return (f"--monte-carlo {e['draws']}: {e['draws']} draws x {e['points']} point(s) on {on}: estimated {when} "
+            f"and {e['memory_bytes'] / 1024 ** 2:.0f} MB")
+
+
 def draw_parameters(theta_hat, factor, seed: int, draws) -> np.ndarray:
     """Parameter draws (rows) ``theta_hat + L xi_j``, ``xi_j`` from the seed of draw index j."""
     theta_hat = np.asarray(theta_hat, float)
@@ -264,8 +430,9 @@ def monte_carlo_task(draws: range, prob: ResolveProblem, theta_hat, factor, seed
 def monte_carlo(prob: ResolveProblem, ident: IdentifiedParameters, n_draws: int, seed: int = 0, client=None,
                 progress=None, draws_per_task: int = DRAWS_PER_TASK):
     """(V (n_draws, points) ft/s, |omega| rad/s) at ``n_draws`` draws from the identified covariance."""
-    if not (isinstance(n_draws, int) and 2 <= n_draws <= 10_000_000):
-        raise InputError(f"--monte-carlo {n_draws!r}: number of draws must be at least 2")
+    if isinstance(n_draws, bool) or not (isinstance(n_draws, int) and 2 <= n_draws <= 10_000_000):
+        raise InputError(f"--monte-carlo {n_draws!r}: number of draws must be at least 2 (and at least "
+                         "min_draws(confidence) for quantiles that are printed)")
     out = map_tasks(monte_carlo_task, chunk_ranges(n_draws, draws_per_task), client=client, progress=progress,
                     shared=(prob, ident.estimates, ident.factor(), int(seed)))
     return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
@@ -274,14 +441,14 @@ def monte_carlo(prob: ResolveProblem, ident: IdentifiedParameters, n_draws: int,
 def _mc_summary(v_kt, w, confidence):
     ok = np.isfinite(v_kt) & np.isfinite(w)
     q = (0.5 - 0.5 * confidence, 0.5 + 0.5 * confidence)
-    if ok.sum() < 2:
+    if ok.sum() < min_draws(confidence):     # too few solved draws for these quantiles
         return {"speed_ktas_interval": None, "frequency_radps_interval": None, "draws": int(v_kt.size),
-                "solved": int(ok.sum())}
+                "solved": int(ok.sum()), "minimum_draws": min_draws(confidence)}
     return {"speed_ktas_interval": [float(x) for x in np.quantile(v_kt[ok], q)],
             "frequency_radps_interval": [float(x) for x in np.quantile(w[ok], q)],
             "speed_ktas_median": float(np.median(v_kt[ok])), "speed_ktas_std": float(np.std(v_kt[ok], ddof=1)),
             "frequency_radps_std": float(np.std(w[ok], ddof=1)),
-            "draws": int(v_kt.size), "solved": int(ok.sum())}
+            "draws": int(v_kt.size), "solved": int(ok.sum()), "minimum_draws": min_draws(confidence)}
 
 
 #: share of unsolved Monte Carlo draws above which the quantiles get a warning
@@ -310,10 +477,23 @@ class UncertainBoundary:
     monte_carlo: dict = field(default_factory=dict)  # {draws, seed, workers | scheduler, seconds}
     units: dict = field(default_factory=dict)
 
+    def warnings(self) -> list:
+        """The identification's warnings, then one per suspect interval (:func:`interval_checks`)."""
+        out = list(self.identified.warnings)
+        for p, iv in zip(self.result.points, self.intervals):
+            for w in iv.warnings:
+                out.append(f"at {p.altitude_ft:g} ft the {p.branch} flutter onset at {p.speed_ktas:.2f} KTAS: {w}")
+        out += [str(n) for n in self.monte_carlo.get("notes", ())]
+        return out
+
     def as_dict(self) -> dict:
         d = self.result.as_dict()
         for pd, iv in zip(d["points"], self.intervals):
             pd.update(iv.as_dict())
+        for rd in d.get("unstable_at_range_limits", []):
+            rd.update({"speed_ktas_interval": None, "interval_note": "no interval: the onset is at or below the "
+                       "lower range limit, outside the range searched (not solved)"})
+        d["warnings"] = list(d.get("warnings", [])) + self.warnings()
         d["identified"] = {**self.identified.as_dict(self.units), "confidence": self.confidence,
                            "interval_method": "delta method (exact implicit-function sensitivities)"}
         if self.monte_carlo:
@@ -336,11 +516,13 @@ def uncertain_boundary(solver, result, ident: IdentifiedParameters, confidence: 
         lo, hi, sv = delta_interval(pt.speed_ktas, gv, cov, z)
         wlo, whi, sw = delta_interval(pt.frequency_radps, s.dfrequency_radps, cov, z)
         r = math.sqrt(float(atmosphere.density_ratio(pt.altitude_ft)))
+        div = next((d for d in getattr(result, "divergence", []) if d["altitude_ft"] == pt.altitude_ft), None)
         intervals.append(PointInterval(
             speed_ktas_interval=[lo, hi], speed_keas_interval=[lo * r, hi * r],
             frequency_radps_interval=[wlo, whi], speed_ktas_stderr=sv, frequency_radps_stderr=sw,
             speed_ktas_sensitivity=dict(zip(ident.names, map(float, gv))),
-            frequency_radps_sensitivity=dict(zip(ident.names, map(float, s.dfrequency_radps)))))
+            frequency_radps_sensitivity=dict(zip(ident.names, map(float, s.dfrequency_radps))),
+            warnings=interval_checks(pt, (lo, hi), (wlo, whi), result.speed_range_kt, div, confidence)))
     mc = {}
     if n_draws and result.points:
         import time
@@ -350,32 +532,63 @@ def uncertain_boundary(solver, result, ident: IdentifiedParameters, confidence: 
         for k, iv in enumerate(intervals):
             iv.monte_carlo = _mc_summary(V[:, k] * FPS_TO_KT, W[:, k], confidence)
         mc = {"draws": int(n_draws), "seed": int(seed), "seconds": time.perf_counter() - t0,
+              "minimum_draws": min_draws(confidence),
               "method": "Newton re-solve of every point at each draw from the first-order prediction"}
     return UncertainBoundary(result=result, identified=ident, confidence=confidence, intervals=intervals,
                              monte_carlo=mc, units=dict(units or {}))
 
 
-def identified_intervals(solver, result, ident: IdentifiedParameters, confidence: float = 0.95, n_draws: int = 0,
-                         seed: int = 0, workers: int | None = None, scheduler: str | None = None, progress=None,
-                         units=None) -> UncertainBoundary:
-    """:func:`uncertain_boundary` with the Monte Carlo draws (``n_draws > 0``) on Dask: a local
-    cluster of ``workers`` processes (default: the CPUs; 0 = this process) or the cluster at
-    ``scheduler``.  What ``flutter-boundary --identified`` calls."""
+def identified_intervals(solver, result, ident: IdentifiedParameters, confidence: float = 0.95,
+                         n_draws: int | None = None, seed: int = 0, workers: int | None = None,
+                         scheduler: str | None = None, progress=None, units=None, accept_long_run: bool = False,
+                         notify=None) -> UncertainBoundary:
+    """:func:`uncertain_boundary` with the Monte Carlo draws (``n_draws``; None = none) on Dask: a
+    local cluster of ``workers`` processes (default: the CPUs; 0 = this process) or the cluster at
+    ``scheduler``.  What ``flutter-boundary --identified`` calls.
+
+    ``n_draws`` must be at least :func:`min_draws` (200 at 95 %).  A local cluster gets at most
+    the CPUs this process may use (more workers are clamped, with a note).  The run's time and
+    memory are estimated (:func:`monte_carlo_estimate`); above :data:`MC_MAX_SECONDS` or
+    :data:`MC_MAX_BYTES` it is refused unless ``accept_long_run``; ``notify(line)`` gets the
+    estimate when it is above a minute, and the clamp note."""
     from ffad_opt.distributed import check_workers, dask_client, default_workers
 
     normal_quantile(confidence)
     check_workers(workers)
-    if not n_draws:
+    if n_draws is None:
         if workers is not None or scheduler is not None:
             raise InputError("--workers / --scheduler run the Monte Carlo draws: give --monte-carlo N too")
         return uncertain_boundary(solver, result, ident, confidence, units=units)
-    if isinstance(n_draws, bool) or not isinstance(n_draws, int) or n_draws < 2:
-        raise InputError(f"--monte-carlo {n_draws!r}: number of draws must be at least 2")
+    check_draws(n_draws, confidence)
+    notes = []
+    cpus = default_workers()
+    if scheduler is None and workers is not None and workers > cpus:
+        notes.append(f"--workers {workers}: this machine lets this process use {cpus} CPU(s); the local cluster "
+                     f"runs {cpus} worker process(es) (more would only compete for them; the result does not "
+                     "depend on the worker count)")
+        workers = cpus
+    if result.points:
+        est = monte_carlo_estimate(n_draws, len(result.points), workers if workers is not None else cpus)
+        if not accept_long_run and (est["seconds"] > MC_MAX_SECONDS or est["memory_bytes"] > MC_MAX_BYTES):
+            raise InputError(f"{format_estimate(est)}, above the limit of {MC_MAX_SECONDS / 3600:g} h or "
+                             f"{MC_MAX_BYTES / 1024 ** 3:g} GB: use fewer draws (the quantiles' sampling error falls "
+                             "as 1/sqrt(N)) or give --accept-long-run")
+        if notify is not None and est["seconds"] > 60.0:
+            notify(format_estimate(est) + (" (a remote cluster: scaled by its workers)" if scheduler else ""))
+    else:
+        est = None
+    if notify is not None:
+        for n in notes:
+            notify(n)
     with dask_client(workers=workers, scheduler=scheduler) as client:
         ub = uncertain_boundary(solver, result, ident, confidence, n_draws, seed, client, progress, units)
     where = ({"scheduler": str(scheduler)} if scheduler is not None
-             else {"workers": int(workers if workers is not None else default_workers())})
+             else {"workers": int(workers if workers is not None else cpus)})
     ub.monte_carlo.update(where)
+    if est is not None and ub.monte_carlo:
+        ub.monte_carlo["estimate"] = {"seconds": est["seconds"], "memory_bytes": est["memory_bytes"]}
+    if notes:
+        ub.monte_carlo["notes"] = notes
     return ub
 
 
@@ -387,7 +600,9 @@ def format_intervals(ub: UncertainBoundary) -> str:
              + ", ".join(f"{n} = {v:.6g} +- {s:.3g}" for n, v, s in zip(ident.names, ident.estimates, ident.stderr))]
     if ident.nuisance:
         lines.append(f"marginalised (not vehicle parameters): {', '.join(ident.nuisance)}")
-    if not ub.intervals:
+    limits = getattr(ub.result, "range_limits", [])
+    if not ub.intervals and not limits:
+        lines += [f"warning: {w}" for w in ub.warnings()]
         return "\n".join(lines)
     mc = any(iv.monte_carlo is not None for iv in ub.intervals)
     head = (f"{'altitude_ft':>11}  {'branch':<13} {'KTAS':>8} {pct + ' KTAS (delta)':>22} {'rad/s':>8} "
@@ -404,15 +619,21 @@ def format_intervals(ub: UncertainBoundary) -> str:
             m = iv.monte_carlo or {}
             q = m.get("speed_ktas_interval")
             row += f" {(f'[{q[0]:.3f}, {q[1]:.3f}]' if q else 'n/a'):>22}"
-        lines.append(row)
-    sens = ub.intervals[0].speed_ktas_sensitivity
-    lines.append("speed sensitivities (kt per parameter unit) at the first point: "
-                 + ", ".join(f"d/d{n} {v:+.4g}" for n, v in sens.items()))
-    if ub.monte_carlo:
+        lines.append(row + ("  [!] see warning" if iv.suspect else ""))
+    for r in limits:
+        lines.append(f"{r.altitude_ft:>11g}  {r.branch:<13} {'<= ' + format(r.speed_ktas, '.3f'):>8} "
+                     f"no interval: {r.kind} {r.speed_ktas:g} KTAS (onset at or below it, not solved)")
+    if ub.intervals:
+        sens = ub.intervals[0].speed_ktas_sensitivity
+        lines.append("speed sensitivities (kt per parameter unit) at the first point: "
+                     + ", ".join(f"d/d{n} {v:+.4g}" for n, v in sens.items()))
+    if ub.monte_carlo.get("draws") and ub.intervals:
         solved = min((iv.monte_carlo or {}).get("solved", 0) for iv in ub.intervals)
-        lines.append(f"Monte Carlo: {ub.monte_carlo['draws']} draws (seed {ub.monte_carlo['seed']}), "
+        lines.append(f"Monte Carlo: {ub.monte_carlo['draws']} draws (seed {ub.monte_carlo['seed']}; "
+                     f"{pct} quantiles need at least {min_draws(ub.confidence)} solved), "
                      f"at least {solved} solved at every point")
         msg = unsolved_warning(int(ub.monte_carlo["draws"]), solved)
         if msg is not None:
             lines.append(f"warning: {msg}")
+    lines += [f"warning: {w}" for w in ub.warnings()]
     return "\n".join(lines)
