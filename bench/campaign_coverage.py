@@ -73,7 +73,8 @@ def run_campaign(seed: int, spec_kw: dict, covariance: str, outputs=None, method
     logs = [_flight_log(r) for r in simulate_campaign(spec, truth, sim)]
     t_sim = time.perf_counter() - t0
     env = envelope(logs, base, FREE, altitude_ft=spec.altitude_ft, covariance=covariance, jit="on", truth=truth,
-                   names=[f"{kt:g}kt" for kt in spec.speeds_kt], identify_options={"outputs": outputs, "method": method})
+                   names=[f"{kt:g}kt" for kt in spec.speeds_kt], identify_options={"outputs": outputs, "method": method},
+                   accept_unconverged=True)   # the study records each step's convergence
     d = env.as_dict()
     t = d["truth"]["eta1"]["speed_ktas"]
     steps = []

@@ -113,3 +113,20 @@ def test_envelope_directory_and_existing_plot(tmp_path, capsys):
     assert main(["envelope", log, "--free", "C_Q1_alpha", "--plot", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "use --force" in err and (tmp_path / "envelope.png").read_bytes() == b"keep"
+
+
+def test_envelope_refuses_an_unconverged_identification_unless_accepted(campaign, capsys):
+    """``--max-iter 1`` cannot converge: one line, exit 2, no prediction; with
+    ``--accept-unconverged`` the prediction carries a warning per unconverged identification."""
+    logs = campaign[2]
+    code = main(["envelope", *logs, "--free", FREE, "--max-iter", "1"])
+    out, err = capsys.readouterr()
+    assert code == 2 and out == "" and err.count("\n") == 1
+    assert "did not converge" in err and "--accept-unconverged" in err
+    code = main(["envelope", *logs, "--free", FREE, "--max-iter", "1", "--accept-unconverged", "--json"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    d = json.loads(out)
+    assert all(s["converged"] is False for s in d["steps"])
+    warned = [n for n in d["notes"] if n.startswith("warning: the identification from") and "did not converge" in n]
+    assert len(warned) == 3            # each log alone (k = 1 and the test points), logs 1..2

@@ -257,7 +257,7 @@ def _cli(capsys, *argv):
 
 
 def test_cli_identified_intervals_json(capsys, small_id, nominal):
-    code, out, err = _cli(capsys, "--identified", str(small_id), "--json", "--monte-carlo", "40",
+    code, out, err = _cli(capsys, "--identified", str(small_id), "--json", "--monte-carlo", "200",
                           "--workers", "0", "--seed", "3")
     assert code == 0, err
     d = json.loads(out)
@@ -270,9 +270,12 @@ def test_cli_identified_intervals_json(capsys, small_id, nominal):
         assert [lo, hi] == pytest.approx(iv.speed_ktas_interval, rel=1e-9)
         assert p["frequency_radps_interval"] == pytest.approx(iv.frequency_radps_interval, rel=1e-9)
         assert set(p["speed_ktas_sensitivity"]) == set(NAMES[:3])
-        assert p["monte_carlo"]["solved"] == 40 and len(p["speed_ktas_mc_interval"]) == 2
+        assert p["monte_carlo"]["solved"] == 200 and len(p["speed_ktas_mc_interval"]) == 2
+        mlo, mhi = p["speed_ktas_mc_interval"]
+        assert mlo < p["speed_ktas"] < mhi and not p["interval_suspect"] and p["interval_warnings"] == []
     assert d["identified"]["covariance"] == "corrected" and d["identified"]["marginalised"] == ["x0_V"]
-    assert d["identified"]["monte_carlo"]["draws"] == 40 and d["identified"]["monte_carlo"]["workers"] == 0
+    assert d["identified"]["monte_carlo"]["draws"] == 200 and d["identified"]["monte_carlo"]["workers"] == 0
+    assert d["identified"]["monte_carlo"]["minimum_draws"] == 200
 
 
 def test_cli_identified_table(capsys, small_id):
@@ -304,7 +307,7 @@ def test_cli_bad_input_one_line_exit_2(capsys, tmp_path, ffad, monkeypatch, case
     if case == "unknown":
         doc["covariance"]["names"][1] = doc["parameters"][1]["name"] = "CL_bogus"
     p.write_text(json.dumps(doc))
-    argv = {"scheduler": ["--identified", str(p), "--monte-carlo", "10", "--scheduler", "tcp://127.0.0.1:9"],
+    argv = {"scheduler": ["--identified", str(p), "--monte-carlo", "200", "--scheduler", "tcp://127.0.0.1:9"],
             "mc_alone": ["--monte-carlo", "10"],
             "workers_alone": ["--identified", str(p), "--workers", "2"],
             "confidence": ["--identified", str(p), "--confidence", "1.5"]}.get(case, ["--identified", str(p)])

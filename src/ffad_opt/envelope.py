@@ -235,11 +235,14 @@ def _classical(points: Sequence[TestPoint], altitude_ft: float) -> dict:
 
 
 def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 120.0), confidence: float = 0.95,
-                    kind: str = "corrected"):
+                    kind: str = "corrected", notes: list | None = None):
     """Flutter points of the identified vehicle (``vehicle`` with the first ``len(free)``
     estimates of ``result``, an identification result) at ``altitude_ft`` with delta-method
     intervals from its ``kind`` covariance (``corrected`` / ``cramer-rao``; nuisance quantities
-    marginalised): ``({genesis: point dict}, {free name: stderr})``."""
+    marginalised): ``({genesis: point dict}, {free name: stderr})``.  A suspect interval
+    (:func:`~ffad_opt.flutter.uncertainty.interval_checks`) gets ``interval_warnings`` in its point
+    dict; those warnings and the branches already unstable at the lower range limit are appended to
+    ``notes`` when given."""
     from ffad_opt.flutter.uncertainty import IdentifiedParameters, uncertain_boundary
 
     nf = len(free)
@@ -272,14 +275,18 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
             if other is not None and np.all(np.isfinite(other)):
                 g = np.array([iv.speed_ktas_sensitivity[n] for n in free])
                 d[okey] = float(np.sqrt(max(float(g @ other @ g), 0.0)))
+            if iv.warnings:
+                d["interval_warnings"] = list(iv.warnings)
             out[p.genesis_mode] = d
+    if notes is not None:
+        notes += [w for w in ub.warnings() if w not in notes] + [r.describe() for r in res.range_limits]
     return out, dict(zip(free, map(float, np.sqrt(np.clip(np.diag(C), 0, None)))))
 
 
 def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = None,
              speed_range_kt=(30.0, 120.0), confidence: float = 0.95, covariance: str = "corrected",
              jit: str = "auto", progress=None, names: Sequence[str] | None = None,
-             identify_options: dict | None = None, truth=None) -> EnvelopeResult:
+             identify_options: dict | None = None, truth=None, accept_unconverged: bool = False) -> EnvelopeResult:
     """Predictions from the first k of ``logs`` (paths or FlightLogs, flight order), k = 1..n.
 
     ``free``: vehicle parameters estimated (any Table 5 coefficient, modal frequency or
@@ -290,6 +297,8 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     :func:`~ffad_opt.identify.ffad_problem.identify_ffad_logs` (``max_iter``, ``tol``, ``outputs``...;
     the fitted outputs default to every model output present in all logs).
     ``truth``: the truth vehicle of simulated logs (default: from the logs' JSON sidecars).
+    An identification that does not converge is an :class:`InputError` (its estimates are the last
+    iterate) unless ``accept_unconverged``; then it is predicted from and noted in ``notes``.
     """
     from ffad_opt.flightlog import FlightLog, read_log
     from ffad_opt.flutter.inputs import parse_speed_range
@@ -329,9 +338,21 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
             progress(done, total)
 
     # each log alone: the classical test points (and the k = 1 joint estimate)
+    notes = []
+
+    def converged(r, what):
+        if r.converged:
+            return
+        if not accept_unconverged:
+            raise InputError(f"the identification from {what} did not converge ({r.message}): its estimates are "
+                             "the last iterate; raise --max-iter or give --accept-unconverged to predict from it anyway")
+        notes.append(f"warning: the identification from {what} did not converge ({r.message}); predicted from its "
+                     "last iterate because of --accept-unconverged")
+
     single = []
-    for lg in logs:
+    for lab, lg in zip(labels, logs):
         single.append(identify_ffad_logs([lg], vehicle, free=free, simulators=sims, **opts))
+        converged(single[-1].result, f"log {lab} alone")
         tick()
     conds = [_condition(lg) for lg in logs]
     if altitude_ft is None:
@@ -344,20 +365,22 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
         est = dict(zip(free, map(float, s.result.values[:len(free)])))
         tests.append(_test_point(lab, vehicle.with_params(est, note="identified (one log)"), V, h))
     steps = []
-    notes = []
     for k in range(1, n + 1):
         t1 = time.perf_counter()
         ident = single[0] if k == 1 else identify_ffad_logs(logs[:k], vehicle, free=free, simulators=sims, **opts)
         if k > 1:
             tick()
+            converged(ident.result, f"logs 1..{k}")
         r = ident.result
-        if not r.converged:
-            notes.append(f"k = {k}: identification not converged ({r.message})")
-        pts, sd = predict_flutter(vehicle, free, r, float(altitude_ft), speed_range_kt, confidence, covariance)
+        step_notes: list = []
+        pts, sd = predict_flutter(vehicle, free, r, float(altitude_ft), speed_range_kt, confidence, covariance,
+                                  notes=step_notes)
+        notes += [f"k = {k}: {w}" for w in step_notes]
         steps.append(StepPrediction(k, labels[:k], dict(zip(free, map(float, r.values[:len(free)]))), sd,
                                     bool(r.converged), pts, _classical(tests[:k], float(altitude_ft)),
                                     tests[:k], time.perf_counter() - t1))
     _, dres = _boundary(vehicle, float(altitude_ft), speed_range_kt)
+    notes += [f"default model: {r.describe()}" for r in dres.range_limits]
     default = {}
     for p in dres.points:
         if p.genesis_mode in BRANCHES and p.genesis_mode not in default:

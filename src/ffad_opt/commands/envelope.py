@@ -18,6 +18,9 @@ def add_arguments(p) -> None:
     p.add_argument("--speed-range-kt", metavar="LOW:HIGH", default=None,
                    help="true airspeed range searched for flutter, knots (default: 30:120)")
     p.add_argument("--max-iter", type=int, default=50, help="identification iterations (default 50)")
+    p.add_argument("--accept-unconverged", action="store_true",
+                   help="predict from identifications that did not converge in --max-iter (refused otherwise; "
+                        "each is then noted as a warning)")
     p.add_argument("--method", choices=("auto", "oem", "fem"), default="auto",
                    help="identification method: output error, filter error (process noise: the gust as a "
                         "state), or auto (default: fem when the logs' sidecars record turbulence, else oem)")
@@ -69,7 +72,8 @@ def run(args) -> int:
     try:
         env = envelope(args.logs, vehicle, free, altitude_ft=args.altitude_ft, confidence=args.confidence,
                        covariance=args.covariance, speed_range_kt=speed,
-                       identify_options={"max_iter": args.max_iter, "method": args.method}, progress=bar)
+                       identify_options={"max_iter": args.max_iter, "method": args.method}, progress=bar,
+                       accept_unconverged=args.accept_unconverged)
     finally:
         if bar is not None:
             bar.close()
