@@ -28,9 +28,9 @@ from ffad_opt.cli import main
 from ffad_opt.errors import InputError
 from ffad_opt.flutter import FlutterSolver
 from ffad_opt.flutter.results import LOWER_LIMIT, WHOLE_RANGE
-from ffad_opt.flutter.uncertainty import (MC_BYTES_PER_DRAW_POINT, MC_BYTES_PER_TASK, MC_BYTES_PER_WORKER,
-                                          identified_intervals, min_draws, monte_carlo_estimate, read_identified,
-                                          uncertain_boundary)
+from ffad_opt.flutter.interval_limits import (MC_BYTES_PER_DRAW_POINT, MC_BYTES_PER_TASK, MC_BYTES_PER_WORKER,
+                                              min_draws, monte_carlo_estimate)
+from ffad_opt.flutter.uncertainty import identified_intervals, read_identified, uncertain_boundary
 from ffad_opt.units import KT_TO_FPS
 
 from test_flutter_uncertainty import NAMES, write_id
@@ -180,9 +180,9 @@ def test_cost_estimate_refuses_a_huge_run_and_announces_a_long_one(tmp_path, ffa
     out, err = capsys.readouterr()
     assert code == 2 and err.count("\n") == 1 and "estimated" in err and "--accept-long-run" in err
     # a run estimated above a minute is announced on stderr, and runs
-    import ffad_opt.flutter.uncertainty as unc
+    import ffad_opt.flutter.interval_limits as lim
 
-    monkeypatch.setattr(unc, "MC_SECONDS_PER_DRAW", 0.5)
+    monkeypatch.setattr(lim, "MC_SECONDS_PER_DRAW", 0.5)
     code = main(["flutter-boundary", "--identified", str(p), "--monte-carlo", "200", "--workers", "0", "--json"])
     out, err = capsys.readouterr()
     assert code == 0 and "--monte-carlo 200: 200 draws x 2 point(s) on this process: estimated 100 s" in err

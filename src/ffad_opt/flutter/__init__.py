@@ -41,7 +41,10 @@ Branch names (genesis modes)
     names follow the branches by eigenvector correlation, never by sorting on frequency.
 
 Phugoid crossings are not flutter: the branch is ignored unless ``include_phugoid=True``.
-Crossings back into stability are reported separately (``restabilizations``).  With modes
+Crossings back into stability are reported separately (``restabilizations``).  A branch already
+unstable at the lower end of the speed range (its onset is at or below it, not in the range) is
+a result too: a :class:`RangeLimitState` in ``range_limits`` ("unstable at lower range limit",
+or "unstable over the whole range" when it has no crossing in the range), with a warning.  With modes
 residualized, the speed where their stiffness block is singular (their quasi-static
 divergence; an eigenvalue of the reduced model passes through infinity) is reported under
 ``singularities`` and never taken for a crossing.
@@ -61,14 +64,14 @@ from __future__ import annotations
 
 from .inputs import DEFAULT_SPEED_RANGE_KT, DEFAULT_SWEEP_POINTS, parse_altitudes, parse_modes, parse_speed_range
 from .model import MODE_NAMES, MODE_NUMBERS, NZ, TRIM_ITERATIONS, FlutterModel, model_description, reduce_symbolic
-from .results import BoundaryResult, FlutterPoint
+from .results import BoundaryResult, FlutterPoint, RangeLimitState
 from .solver import BRANCH_NAMES, V_TOL_FPS, FlutterSolver, flutter_boundary, growth_slope, newton
 from .tracking import GENESIS_EAS_FPS, Sweep, genesis_labels, mac, mac_pair, sweep
 
 __all__ = [
     "BRANCH_NAMES", "DEFAULT_SPEED_RANGE_KT", "DEFAULT_SWEEP_POINTS", "GENESIS_EAS_FPS", "MODE_NAMES",
     "MODE_NUMBERS", "NZ", "TRIM_ITERATIONS", "V_TOL_FPS",
-    "BoundaryResult", "FlutterModel", "FlutterPoint", "FlutterSolver", "Sweep",
+    "BoundaryResult", "FlutterModel", "FlutterPoint", "FlutterSolver", "RangeLimitState", "Sweep",
     "flutter_boundary", "genesis_labels", "growth_slope", "mac", "mac_pair", "model_description",
     "newton", "parse_altitudes", "parse_modes", "parse_speed_range", "reduce_symbolic", "sweep",
 ]
