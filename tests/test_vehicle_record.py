@@ -199,8 +199,8 @@ def test_envelope_predicts_with_the_vehicle_it_identified_and_records_it(capsys,
     """envelope identifies and applies the estimates in one run: with --vehicle EDITED.toml the
     prediction is EDITED.toml's with the estimates (the same solver by hand, 1e-9 kt), not the
     stock vehicle's (>1 kt away: omega2 100 instead of 117.8 rad/s), and its JSON records it."""
-    code, out, err = _run(capsys, ["envelope", str(LOG), "--free", "CL_alpha", "--max-iter", "2", "--json",
-                                   "--vehicle", str(ids["edited"])])
+    code, out, err = _run(capsys, ["envelope", str(LOG), "--free", "CL_alpha", "--max-iter", "2",
+                                   "--accept-unconverged", "--json", "--vehicle", str(ids["edited"])])
     assert code == 0, err
     d = json.loads(out)
     est = d["steps"][0]["estimates"]
