@@ -72,14 +72,18 @@ def test_task_error_is_raised_with_its_type(clients):
         map_tasks(_failing_task, range(4), client=clients[2])
 
 
-@pytest.mark.parametrize("address", ["tcp://127.0.0.1:9", "no-port-here"])
-def test_unreachable_scheduler_is_one_line(address):
+@pytest.mark.parametrize("address,why", [("tcp://127.0.0.1:9", "cannot reach the Dask scheduler"),
+                                         ("no-port-here", "not a scheduler address"),
+                                         ("not a url", "not a scheduler address"),
+                                         ("tcp://:8786", "with a host name and a port"),
+                                         ("tcp://127.0.0.1:99999", "with a host name and a port")])
+def test_unreachable_scheduler_is_one_line(address, why):
     t0 = time.perf_counter()
     with pytest.raises(InputError) as exc:
         with dask_client(scheduler=address, timeout_s=0.5):
             pass
     msg = str(exc.value)
-    assert "\n" not in msg and address in msg and "cannot reach the Dask scheduler" in msg
+    assert "\n" not in msg and address in msg and why in msg
     assert time.perf_counter() - t0 < 10.0      # short timeout, not distributed's default 30 s
 
 

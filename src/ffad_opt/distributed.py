@@ -23,18 +23,20 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
 import sys
+import threading
 from contextlib import contextmanager
 
 import numpy as np
 
-from ffad_opt.errors import InputError
+from ffad_opt.errors import FfadError, InputError
 
 CONNECT_TIMEOUT_S = 5.0
 """Seconds to wait for an existing scheduler before reporting it unreachable."""
 
-__all__ = ["CONNECT_TIMEOUT_S", "StderrProgress", "chunk_ranges", "default_workers", "check_workers", "dask_client",
-           "map_tasks", "task_rng", "task_seed"]
+__all__ = ["CONNECT_TIMEOUT_S", "StderrProgress", "chunk_ranges", "default_workers", "check_workers", "check_scheduler",
+           "dask_client", "map_tasks", "quiet_logs", "sigint_held", "task_rng", "task_seed"]
 
 
 def task_seed(seed: int, index: int) -> np.random.SeedSequence:
@@ -92,9 +94,10 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, proces
 
     if scheduler is not None:
         address = str(scheduler).strip()
+        timeout = CONNECT_TIMEOUT_S if timeout_s is None else timeout_s
+        check_scheduler(address, timeout)   # before a Client exists: a failed one hangs 2 x timeout in __del__
         try:
-            client = Client(address, timeout=CONNECT_TIMEOUT_S if timeout_s is None else timeout_s,
-                            set_as_default=False)
+            client = Client(address, timeout=timeout, set_as_default=False)
         except Exception as exc:  # OSError (timeout, refused), ValueError (malformed address), ...
             why = " ".join(str(exc).split()) or type(exc).__name__
             raise InputError(f"--scheduler {address!r}: cannot reach the Dask scheduler ({why})") from None
@@ -104,16 +107,117 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, proces
             client.close()
         return
     n = workers if workers is not None else default_workers()
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes, dashboard_address=":0",
-                           silence_logs=logging.ERROR)
+    cluster = None
+    failed = False
     try:
+        with sigint_held():   # the cluster's threads and worker processes never see Ctrl-C
+            cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes, dashboard_address=":0",
+                                   silence_logs=logging.ERROR)
         client = Client(cluster, set_as_default=False)
         try:
             yield client
+        except BaseException:   # Ctrl-C or a task's error: the caller reports it, in one line
+            failed = True
+            raise
         finally:
-            client.close()
+            with quiet_logs(failed):
+                client.close()
     finally:
-        cluster.close()
+        if cluster is not None:
+            with quiet_logs(failed):
+                cluster.close()
+
+
+@contextmanager
+def quiet_logs(active: bool = True):
+    """The ``distributed``, ``asyncio`` and ``tornado`` loggers silenced while a cluster is torn
+    down mid-flight (its scheduler then logs every cancelled transfer and task: dozens of
+    tracebacks for one Ctrl-C); the loggers' levels are restored afterwards."""
+    if not active:
+        yield
+        return
+    import gc
+
+    loggers = [logging.getLogger(name) for name in ("distributed", "asyncio", "tornado")]
+    levels = [lg.level for lg in loggers]
+    for lg in loggers:
+        lg.setLevel(logging.CRITICAL + 1)
+    try:
+        yield
+    finally:
+        gc.collect()    # "Task exception was never retrieved" is logged when the task is collected
+        for lg, level in zip(loggers, levels):
+            lg.setLevel(level)
+
+
+def check_scheduler(address: str, timeout_s: float = CONNECT_TIMEOUT_S) -> None:
+    """InputError unless ``address`` is ``[tcp://]HOST:PORT`` of a Dask scheduler answering
+    within ``timeout_s``: the address is parsed, then asked for its identity over a bare RPC
+    connection (on a private event loop, closed on return).  Without this, a malformed or
+    wrong address leaves a half-built ``Client`` whose finaliser blocks for 2 x the timeout
+    and prints ``Exception ignored in Client.__del__``."""
+    import asyncio
+
+    from distributed.comm.addressing import parse_address, parse_host_port
+    from distributed.core import rpc
+
+    def refuse(why: str):
+        raise InputError(f"--scheduler {address!r}: {why}")
+
+    try:
+        scheme, location = parse_address(address)
+    except ValueError as exc:
+        refuse(f"not a scheduler address ({exc}); expected tcp://HOST:PORT, e.g. tcp://127.0.0.1:8786")
+    if scheme not in ("tcp", "tls"):
+        return   # inproc://, ucx://, ...: left to distributed
+    try:
+        host, port = parse_host_port(location)
+    except (ValueError, TypeError) as exc:
+        refuse(f"not a scheduler address ({' '.join(str(exc).split())}); expected tcp://HOST:PORT, "
+               "e.g. tcp://127.0.0.1:8786")
+    if not host or not (0 < int(port) < 65536):
+        refuse("expected tcp://HOST:PORT with a host name and a port 1-65535, e.g. tcp://127.0.0.1:8786")
+    if scheme == "tls":
+        return   # needs the security settings of the Client
+
+    async def identity():
+        async with rpc(address, timeout=timeout_s) as r:
+            return await asyncio.wait_for(r.identity(), timeout_s)
+
+    try:
+        info = asyncio.run(identity())
+    except (TimeoutError, asyncio.TimeoutError):
+        refuse(f"cannot reach the Dask scheduler (no answer within {timeout_s:g} s)")
+    except Exception as exc:   # refused, reset, not a Dask peer (garbage on the wire), ...
+        why = " ".join(str(exc).split()) or type(exc).__name__
+        refuse(f"cannot reach the Dask scheduler ({why})")
+    if not isinstance(info, dict) or info.get("type") != "Scheduler":
+        kind = info.get("type") if isinstance(info, dict) else type(info).__name__
+        refuse(f"answers, but is not a Dask scheduler (it is a {kind})")
+
+
+@contextmanager
+def sigint_held():
+    """SIGINT blocked in this (main) thread while the block runs, delivered when it ends.
+
+    Threads and processes started inside inherit the blocked mask (``pthread_sigmask`` is
+    inherited by new threads, ``fork`` and ``exec``), so a Ctrl-C -- which the terminal sends
+    to the whole process group -- reaches only this process: it raises ``KeyboardInterrupt``
+    here (after the block, so nothing it started is left unreferenced) and the ``finally``
+    clauses shut the cluster down, instead of every worker printing its own traceback.
+    Outside the main thread, or without ``pthread_sigmask``, it does nothing.
+    """
+    if threading.current_thread() is not threading.main_thread() or not hasattr(signal, "pthread_sigmask"):
+        yield
+        return
+    from multiprocessing import resource_tracker
+
+    resource_tracker.ensure_running()   # started later, it would unblock SIGINT in this thread
+    old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
 def map_tasks(fn, items, client=None, progress=None, shared=None) -> list:
@@ -135,6 +239,7 @@ def map_tasks(fn, items, client=None, progress=None, shared=None) -> list:
                 progress(k + 1, total)
         return out
     from distributed import as_completed
+    from distributed.client import FutureCancelledError, FuturesCancelledError
 
     sh = [client.scatter(s, broadcast=True) for s in shared]
     futures = [client.submit(fn, item, *sh, pure=False) for item in items]
@@ -146,6 +251,10 @@ def map_tasks(fn, items, client=None, progress=None, shared=None) -> list:
             if progress is not None:
                 progress(done, total)
         return client.gather(futures)
+    except (FutureCancelledError, FuturesCancelledError) as exc:   # the cluster, not a task, failed
+        why = getattr(exc, "reason", None) or " ".join(str(exc).split()[:12])
+        raise FfadError(f"the Dask cluster lost the tasks after {done} of {total} ({why}); "
+                        "run again, with fewer --workers or on this process (--workers 0)") from None
     finally:
         for f in futures:
             f.cancel()

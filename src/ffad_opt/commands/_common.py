@@ -15,6 +15,19 @@ def parse_modes(text: str | None, option: str) -> tuple[int, ...]:
     return _parse(text or None, option)
 
 
+def parse_names(text: str | None, option: str) -> tuple[str, ...] | None:
+    """'a,b' -> ('a', 'b'); None stays None; an empty list or a name given twice is an InputError."""
+    if text is None:
+        return None
+    out = [t.strip() for t in str(text).split(",") if t.strip()]
+    if not out:
+        raise InputError(f"{option}: empty list")
+    twice = sorted({n for n in out if out.count(n) > 1})
+    if twice:
+        raise InputError(f"{option} {text!r}: {', '.join(twice)} given twice")
+    return tuple(out)
+
+
 def finite(value: float, option: str) -> float:
     if value is None or not math.isfinite(value):
         raise InputError(f"{option}={value!r} must be a finite number")

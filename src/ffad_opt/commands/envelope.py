@@ -31,7 +31,7 @@ def run(args) -> int:
     import sys
     from pathlib import Path
 
-    from ffad_opt.commands._common import load, outputs, print_json
+    from ffad_opt.commands._common import load, outputs, parse_names, print_json
     from ffad_opt.distributed import StderrProgress
     from ffad_opt.envelope import envelope
     from ffad_opt.envelope_report import PLOT_STEM, format_envelope, plot_envelope
@@ -39,9 +39,7 @@ def run(args) -> int:
     from ffad_opt.flutter import parse_speed_range
     from ffad_opt.output_files import file_identity
 
-    free = tuple(n.strip() for n in args.free.split(",") if n.strip())
-    if not free:
-        raise InputError("--free: give at least one parameter name")
+    free = parse_names(args.free, "--free")
     if args.max_iter < 1:
         raise InputError(f"--max-iter {args.max_iter}: must be at least 1")
     speed = parse_speed_range(args.speed_range_kt)

@@ -86,16 +86,9 @@ def add_arguments(p) -> None:
 
 # ------------------------------------------------------------------------------------------
 def _names(text, option):
-    from ffad_opt.errors import InputError
+    from ffad_opt.commands._common import parse_names
 
-    if text is None:
-        return None
-    out = [t.strip() for t in text.split(",") if t.strip()]
-    if not out:
-        raise InputError(f"{option}: empty list")
-    if len(set(out)) != len(out):
-        raise InputError(f"{option}: duplicate names in {text!r}")
-    return tuple(out)
+    return parse_names(text, option)
 
 
 def _check_args(args):

@@ -25,7 +25,7 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
-    from ffad_opt.commands._common import airspeed_fps, finite, load, parse_assignments, print_json
+    from ffad_opt.commands._common import airspeed_fps, finite, load, parse_assignments, parse_names, print_json
     from ffad_opt.eom import build_model
     from ffad_opt.errors import InputError
     from ffad_opt.trim import Trimmer
@@ -54,7 +54,7 @@ def run(args) -> int:
         if args.surfaces is None:   # all four, less the fixed ones
             surfaces = tuple(s for s in SURFACES if s not in fixed)
         else:
-            surfaces = tuple(s.strip() for s in args.surfaces.split(",") if s.strip())
+            surfaces = parse_names(args.surfaces, "--surfaces")
         op = trimmer.optimal(args.altitude_ft, V, surfaces, args.optimal, bounds, args.gamma_deg, fixed_deg=fixed)
     else:
         op = trimmer.trim(args.altitude_ft, V, args.gamma_deg, parse_assignments(args.fix, "--fix"))

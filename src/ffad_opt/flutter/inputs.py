@@ -55,6 +55,9 @@ def parse_altitudes(altitudes_ft=None, altitude_range_ft=None) -> list[float]:
             if not items or any(t == "" for t in items):
                 raise InputError(f"--altitudes-ft {altitudes_ft!r}: expected a comma-separated list of altitudes in ft")
             alts = [_number(t, f"--altitudes-ft {altitudes_ft!r}") for t in items]
+            twice = sorted({a for a in alts if alts.count(a) > 1})
+            if twice:
+                raise InputError(f"--altitudes-ft {altitudes_ft!r}: {', '.join(f'{a:g}' for a in twice)} ft given twice")
     else:
         alts = [3000.0]
     for a in alts:

@@ -83,8 +83,14 @@ def check_problem_names(spec=None, free: Sequence[str] | None = None,
     """Raise unless ``free``, ``outputs`` and the problem file's parameters are FFAD names."""
     from ffad_opt.vehicle import PARAMETER_NAMES
 
+    from ffad_opt.errors import InputError
+
     from .ffad import EXTRA_PARAMS, OUTPUTS, check_names
 
+    for what, names in (("free parameter", free), ("output", outputs)):
+        twice = sorted({n for n in names or () if list(names).count(n) > 1})
+        if twice:
+            raise InputError(f"{what} {', '.join(twice)} given twice")
     if free is not None:
         check_names(free, PARAMETER_NAMES + EXTRA_PARAMS)
     if outputs is not None:

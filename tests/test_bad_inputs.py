@@ -1,0 +1,138 @@
+"""Issue 16, "Tracebacks and silent defaults": each bad input is one line on stderr and exit 2
+(or, for Ctrl-C, one line and exit 130), each misleading message names what is wrong.
+
+Oracles: the exact line the command must print (or the words it must contain), the exit
+status, and for the cluster paths the absence of anything else on stderr (no Dask traceback,
+no ``Exception ignored in Client.__del__``) and of any process left behind.
+"""
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ffad_opt.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+LOG = str(REPO / "data" / "flighttest" / "ffad_3000ft_60fps_3211_delta3.csv")
+CLI = [sys.executable, "-m", "ffad_opt.cli"]
+
+
+def _one_line(capsys, *argv, code=2):
+    got = main(list(argv))
+    out, err = capsys.readouterr()
+    lines = err.strip().splitlines()
+    assert got == code, err
+    assert len(lines) == 1, err
+    return lines[0]
+
+
+# ----------------------------------------------------------------------------- duplicate names
+@pytest.mark.parametrize("argv,option", [
+    (["envelope", LOG, "--free", "C_Q1_alpha,C_Q1_alpha"], "--free"),
+    (["identify", LOG, "--free", "C_Q1_alpha, zeta1,C_Q1_alpha"], "--free"),
+    (["identify", LOG, "--free", "C_Q1_alpha", "--outputs", "q,q"], "--outputs"),
+    (["trim", "--altitude-ft", "3000", "--airspeed-fps", "60", "--optimal", "min-drag",
+      "--surfaces", "delta1,delta1", "--bounds-deg=-10:10"], "--surfaces"),
+    (["flutter-boundary", "--altitudes-ft", "3000,3e3"], "--altitudes-ft"),
+    (["flutter-boundary", "--residualize", "2,2"], "--residualize"),
+])
+def test_a_name_given_twice_is_one_line(capsys, argv, option):
+    """envelope --free X,X was a CasADi traceback ("input expressions are not independent");
+    trim --surfaces delta1,delta1 an IPOPT "infeasible"; --altitudes-ft 3000,3e3 computed once."""
+    line = _one_line(capsys, *argv)
+    assert option in line and "given twice" in line and "Traceback" not in line
+
+
+def test_library_refuses_duplicate_free_names():
+    from ffad_opt.errors import InputError
+    from ffad_opt.identify.ffad_problem import check_problem_names
+
+    with pytest.raises(InputError, match="free parameter C_Q1_alpha given twice"):
+        check_problem_names(None, ("C_Q1_alpha", "zeta1", "C_Q1_alpha"))
+    check_problem_names(None, ("C_Q1_alpha", "zeta1"))   # distinct names pass
+
+
+# ----------------------------------------------------------------------------- Dask scheduler
+def test_malformed_scheduler_leaves_no_client_behind(tmp_path):
+    """A malformed address is refused before a Client exists: nothing else on stderr at exit
+    (a half-built Client blocked 10 s in __del__ and printed 'Exception ignored in ...')."""
+    code = ("from ffad_opt.distributed import dask_client\n"
+            "try:\n"
+            "    with dask_client(scheduler='not a url', timeout_s=0.5):\n"
+            "        pass\n"
+            "except Exception as e:\n"
+            "    print(type(e).__name__, e)\n")
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.startswith("InputError --scheduler 'not a url': not a scheduler address")
+    assert r.stderr == ""
+
+
+def test_scheduler_check_accepts_a_scheduler_and_names_a_worker():
+    """The pre-flight identity check passes a real scheduler and refuses a Dask *worker*'s
+    address (it answers, but with type Worker)."""
+    from distributed import LocalCluster
+
+    from ffad_opt.distributed import check_scheduler
+    from ffad_opt.errors import InputError
+
+    with LocalCluster(n_workers=1, processes=False, threads_per_worker=1, dashboard_address=":0",
+                      protocol="tcp") as cluster:
+        check_scheduler(cluster.scheduler_address, 5.0)
+        worker = next(iter(cluster.scheduler_info["workers"]))
+        with pytest.raises(InputError, match="is not a Dask scheduler \\(it is a Worker\\)"):
+            check_scheduler(worker, 5.0)
+
+
+@pytest.fixture(scope="module")
+def id_json(tmp_path_factory):
+    """An identify JSON written by the tool itself (so it follows the current format)."""
+    path = tmp_path_factory.mktemp("id") / "ID.json"
+    r = subprocess.run([*CLI, "identify", LOG, "--free", "C_Q1_alpha,zeta1,omega1", "--json"],
+                       capture_output=True, text=True, timeout=300, cwd=REPO)
+    assert r.returncode in (0, 3), r.stderr
+    path.write_text(r.stdout)
+    return path
+
+
+def _session_processes(sid: int) -> list[str]:
+    out = subprocess.run(["ps", "-o", "pid=,args=", "-s", str(sid)], capture_output=True, text=True).stdout
+    return [ln for ln in out.splitlines() if ln.strip()]
+
+
+@pytest.mark.skipif(not hasattr(os, "killpg"), reason="process groups (POSIX)")
+def test_ctrl_c_during_monte_carlo_is_one_line(id_json):
+    """Ctrl-C (SIGINT to the whole process group, as a terminal sends it) while the Monte Carlo
+    draws run on a 2-process local cluster: exit 130, exactly one line, no process left.
+    Before: every worker printed its KeyboardInterrupt and the scheduler its lost-data and
+    closed-comm tracebacks (75-439 lines)."""
+    p = subprocess.Popen([*CLI, "flutter-boundary", "--identified", str(id_json), "--monte-carlo", "20000",
+                          "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True, cwd=REPO)
+    try:
+        # wait until both worker processes run (the command's python + 2 workers + resource tracker)
+        for _ in range(1200):
+            if p.poll() is not None or sum("spawn_main" in ln for ln in _session_processes(p.pid)) >= 2:
+                break
+            time.sleep(0.1)
+        assert p.poll() is None, p.communicate()[1]
+        time.sleep(1.5)          # the draws are being computed
+        os.killpg(p.pid, signal.SIGINT)
+        out, err = p.communicate(timeout=600)   # a loaded 2-core machine: slow, not hung
+    finally:
+        if p.poll() is None:
+            os.killpg(p.pid, signal.SIGKILL)
+    assert p.returncode == 130, err
+    assert err == "ffad-opt: interrupted\n"
+    for _ in range(100):         # the workers are gone (the cluster was shut down, not orphaned)
+        left = [ln for ln in _session_processes(p.pid) if "spawn_main" in ln]
+        if not left:
+            break
+        time.sleep(0.2)
+    assert not left, left
