@@ -136,3 +136,29 @@ def test_ctrl_c_during_monte_carlo_is_one_line(id_json):
             break
         time.sleep(0.2)
     assert not left, left
+
+
+# ----------------------------------------------------------------------------- excitation band
+@pytest.mark.parametrize("maneuver,extra,words", [
+    ("multisine", ["--f1-hz", "40"], "reaches the Nyquist frequency 25 Hz of a 50 Hz record"),
+    ("multisine", ["--f1-hz", "25"], "reaches the Nyquist frequency 25 Hz"),
+    ("chirp", ["--f1-hz", "40"], "at or above the Nyquist frequency 25 Hz"),
+    # a band below 1/T (T = 19.02 s window): no harmonic of the record in it
+    ("multisine", ["--f0-hz", "0.01", "--f1-hz", "0.04"], "only 0 harmonic(s) of 1/19.02 s"),
+])
+def test_excitation_band_outside_the_record_is_refused(capsys, tmp_path, maneuver, extra, words):
+    """multisine --f1-hz 40 at 50 Hz was cut at Nyquist without a word and recorded as 40 Hz."""
+    out = tmp_path / "log.csv"
+    line = _one_line(capsys, "simulate", "--altitude-ft", "3000", "--airspeed-fps", "60", "--maneuver", maneuver,
+                     "--surface", "delta3", "--amplitude-deg", "2", "--duration-s", "20", "--rate-hz", "50",
+                     *extra, "--out", str(out))
+    assert words in line
+    assert not out.exists()
+
+
+def test_multisine_band_just_below_nyquist_is_kept():
+    """24.9 Hz at 50 Hz: accepted, and the highest harmonic is the last one below 24.9 Hz."""
+    from ffad_opt import maneuvers
+
+    (ks,) = maneuvers.multisine_harmonics(1, 19.02, (0.1, 24.9), nyquist_hz=25.0)
+    assert ks[-1] == int(24.9 * 19.02)          # 473 / 19.02 s = 24.87 Hz

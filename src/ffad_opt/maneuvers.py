@@ -141,8 +141,10 @@ def multisine_harmonics(n_surfaces: int, period_s: float, band_hz=DEFAULT_MULTIS
     f_lo, f_hi = (float(f) for f in band_hz)
     if not (math.isfinite(f_lo) and math.isfinite(f_hi) and 0 <= f_lo < f_hi):
         raise InputError(f"multisine band {f_lo:g}..{f_hi:g} Hz must satisfy 0 <= f0 < f1")
-    if nyquist_hz is not None and f_lo >= nyquist_hz:
-        raise InputError(f"multisine band starts at {f_lo:g} Hz, at or above the Nyquist frequency {nyquist_hz:g} Hz")
+    if nyquist_hz is not None and f_hi >= nyquist_hz:   # a band cut at Nyquist would be recorded as asked
+        raise InputError(f"multisine band {f_lo:g}..{f_hi:g} Hz reaches the Nyquist frequency {nyquist_hz:g} Hz of "
+                         f"a {2 * nyquist_hz:g} Hz record; lower f1 (--f1-hz) below {nyquist_hz:g} Hz or raise the "
+                         f"rate (--rate-hz) above {2 * f_hi:g} Hz")
     k_lo = max(1, int(math.ceil(f_lo * period_s - 1e-9)))
     k_hi = int(math.floor(f_hi * period_s + 1e-9))
     if nyquist_hz is not None:
