@@ -29,6 +29,7 @@ __all__ = [
     "OUTPUT_CHANNELS",
     "STRUCTURAL_CHANNELS",
     "CANONICAL_COLUMNS",
+    "PLAUSIBLE_RANGE",
     "ACCEPTED_UNITS",
     "EXCLUSIVE_CHANNELS",
     "METADATA_RE",
@@ -111,6 +112,23 @@ CANONICAL_COLUMNS = {
 }
 """Canonical channel -> the column :func:`write_log` writes for it (in this column order)."""
 
+PLAUSIBLE_RANGE = {
+    **{f"delta{i}": (-2 * math.pi, 2 * math.pi) for i in range(1, 5)},
+    "thrust": (-1e5, 1e5),
+    "throttle": (-100.0, 100.0),
+    "airspeed": (-3000.0, 3000.0),
+    "alpha": (-2 * math.pi, 2 * math.pi),
+    "theta": (-4 * math.pi, 4 * math.pi),
+    "q": (-100.0, 100.0),
+    "az": (-1000 * G0_FPS2, 1000 * G0_FPS2),
+    "altitude": (-2000.0, 200000.0),
+    **{c: (-1000 * G0_FPS2, 1000 * G0_FPS2) for c in STRUCTURAL_CHANNELS},
+}
+"""Channel -> (low, high) in the internal unit: a value outside is not a measurement of any
+aircraft this tool models (angles beyond +-360 deg, |q| over 5730 deg/s, |V| over 3000 ft/s,
+accelerations over 1000 g, altitude outside -2000..200000 ft) but a corrupt sample or a unit
+slip, refused by :class:`FlightLog` naming the channel and the sample."""
+
 _CHANNEL_ORDER = INPUT_CHANNELS + OUTPUT_CHANNELS
 EXCLUSIVE_CHANNELS = (("thrust", "throttle"),)
 METADATA_RE = re.compile(r"#\s*([A-Za-z_][A-Za-z0-9_.\-]*)\s*:(.*)$")
@@ -120,6 +138,16 @@ _MAX_CELL_REPR = 40
 def _known_quantities() -> str:
     return ("time, delta1..delta4, thrust, throttle, airspeed, alpha, theta, q, nz, az, altitude, "
             + ", ".join(STRUCTURAL_CHANNELS))
+
+
+def _file_column(channel: str, unit: str | None) -> tuple[str, float]:
+    """The file column of ``channel`` in ``unit`` (default: its canonical column) and its factor."""
+    for quantity, (ch, units) in _QUANTITIES.items():
+        canonical = CANONICAL_COLUMNS[ch]
+        u = unit or (canonical[len(quantity) + 1:] if canonical.startswith(quantity + "_") else None)
+        if ch == channel and u in units:
+            return f"{quantity}_{u}", units[u]
+    return channel, 1.0
 
 
 def _suffixes(quantity: str) -> str:
@@ -255,6 +283,17 @@ class FlightLog:
             if bad.size:
                 i = int(bad[0])
                 raise FlightLogError(f"non-finite value {format_number(arr[i])} in {name} at sample {i + 1}")
+        for name, arr in channels.items():
+            lo, hi = PLAUSIBLE_RANGE[name]
+            bad = np.flatnonzero((arr < lo) | (arr > hi))
+            if bad.size:
+                i = int(bad[0])
+                column, factor = _file_column(name, self.units_in_file.get(name))
+                raise FlightLogError(
+                    f"implausible value {arr[i] / factor:.6g} in {column} at {where(i)} "
+                    f"({bad.size} sample(s) outside {min(lo / factor, hi / factor):.6g}.."
+                    f"{max(lo / factor, hi / factor):.6g}): a corrupt "
+                    "sample or a wrong unit suffix")
         check_time(time_s, where)
         if not any(c in channels for c in OUTPUT_CHANNELS):
             raise FlightLogError(
