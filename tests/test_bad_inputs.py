@@ -162,3 +162,42 @@ def test_multisine_band_just_below_nyquist_is_kept():
 
     (ks,) = maneuvers.multisine_harmonics(1, 19.02, (0.1, 24.9), nyquist_hz=25.0)
     assert ks[-1] == int(24.9 * 19.02)          # 473 / 19.02 s = 24.87 Hz
+
+
+# ----------------------------------------------------------------------------- misleading messages
+def _edit_log(src, dst, column, row, value):
+    """Copy of the CSV log ``src`` with ``column`` of data row ``row`` (1-based) set to ``value``."""
+    lines = Path(src).read_text().splitlines()
+    h = next(i for i, ln in enumerate(lines) if ln and not ln.startswith("#"))
+    names = lines[h].split(",")
+    cells = lines[h + row].split(",")
+    cells[names.index(column)] = value
+    lines[h + row] = ",".join(cells)
+    Path(dst).write_text("\n".join(lines) + "\n")
+    return h + row + 1    # file line
+
+
+def test_implausible_sample_is_named(capsys, tmp_path):
+    """q = 1e300 deg/s in one sample: was 'model simulation ... not finite ... try other start values'."""
+    bad = tmp_path / "q.csv"
+    _edit_log(LOG, bad, "q_degps", 300, "1e300")
+    line = _one_line(capsys, "identify", str(bad), "--free", "CL_alpha")
+    assert "implausible value 1e+300 in q_degps at sample 300 (t=5.98 s)" in line
+    assert "outside -5729.58..5729.58" in line           # +-100 rad/s in deg/s
+    # the same log with a large but physical rate is read
+    from ffad_opt.flightlog import read_log
+
+    ok = tmp_path / "q_ok.csv"
+    _edit_log(LOG, ok, "q_degps", 300, "3000")
+    assert read_log(ok).channels["q"][299] == pytest.approx(3000 * 0.017453292519943295, rel=1e-12)
+
+
+HFB = REPO.parent / "shared" / "data" / "hfb320" / "hfb320_1_10.asc"
+
+
+@pytest.mark.skipif(not HFB.exists(), reason="needs ../shared/data/hfb320")
+def test_hfb_record_without_problem_file_names_the_problem_file(capsys):
+    """Was an 800-character 'unknown column' listing the first data row."""
+    line = _one_line(capsys, "identify", str(HFB))
+    assert "this looks like an HFB-320 record (20 whitespace-separated columns, 601 rows)" in line
+    assert "--problem problems/hfb320/oem.toml" in line and len(line) < 300

@@ -321,13 +321,42 @@ def _read_ffad_log(args, path):
     from ffad_opt.flightlog import read_log
     from ffad_opt.progress import Progress
 
-    with Progress("identify: reading") as progress:
-        log = read_log(path, progress=progress)
+    from ffad_opt.errors import FlightLogError
+
+    try:
+        with Progress("identify: reading") as progress:
+            log = read_log(path, progress=progress)
+    except FlightLogError:
+        _refuse_other_record(path)
+        raise
     if args.start_s is not None or args.end_s is not None:
         log = log.window(args.start_s, args.end_s)
     if args.decimate is not None and args.decimate > 1:
         log = log.decimate(args.decimate)
     return log
+
+
+def _refuse_other_record(path):
+    """InputError naming the problem file when ``path`` (not a CSV flight log) is a record of
+    the HFB-320 or FVSysID cases, which are read through their problem files."""
+    from pathlib import Path
+
+    from ffad_opt.errors import FfadError, InputError
+
+    p = Path(path)
+    if p.suffix.lower() == ".asc":
+        from ffad_opt.identify.hfb320 import read_asc
+
+        try:
+            rec = read_asc(p)
+        except (FfadError, OSError, ValueError):
+            return
+        raise InputError(f"{path}: this looks like an HFB-320 record ({rec.data.shape[1]} whitespace-separated "
+                         f"columns, {len(rec.t)} rows), not an FFAD CSV flight log; identify it with "
+                         "--problem problems/hfb320/oem.toml (or fem.toml)")
+    if p.suffix.lower() == ".mat":
+        raise InputError(f"{path}: a MATLAB .mat record, not an FFAD CSV flight log; the FVSysID cases read it "
+                         "through their problem file, e.g. --problem problems/fvsysid/attas-short-period.toml")
 
 
 def _run_ffad(args, spec):
