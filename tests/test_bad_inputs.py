@@ -201,3 +201,66 @@ def test_hfb_record_without_problem_file_names_the_problem_file(capsys):
     line = _one_line(capsys, "identify", str(HFB))
     assert "this looks like an HFB-320 record (20 whitespace-separated columns, 601 rows)" in line
     assert "--problem problems/hfb320/oem.toml" in line and len(line) < 300
+
+
+def _scaled_column(src, dst, column, factor):
+    lines = Path(src).read_text().splitlines()
+    h = next(i for i, ln in enumerate(lines) if ln and not ln.startswith("#"))
+    k = lines[h].split(",").index(column)
+    for i in range(h + 1, len(lines)):
+        cells = lines[i].split(",")
+        cells[k] = repr(float(cells[k]) * factor)
+        lines[i] = ",".join(cells)
+    Path(dst).write_text("\n".join(lines) + "\n")
+
+
+@pytest.mark.parametrize("column,words", [
+    ("alpha_deg", "alpha_deg spans only 0.0236 deg while q spans"),   # 1.35 deg x pi/180
+    ("theta_deg", "d(theta)/dt = 0.017"),                              # 1/57.3 x q
+])
+def test_angle_in_radians_labelled_degrees_is_named(capsys, tmp_path, column, words):
+    """alpha in rad under an _deg header only gave "poor fit": the magnitudes contradict the unit.
+    The 3211 log's alpha spans 4.19..5.54 deg (1.35 deg) while q spans ~30 deg/s."""
+    bad = tmp_path / "rad.csv"
+    _scaled_column(LOG, bad, column, 0.017453292519943295)
+    line = _one_line(capsys, "identify", str(bad), "--free", "CL_alpha")
+    assert words in line
+    assert "wrong unit suffix" in line or "looks like radians labelled _deg (rename it alpha_rad)" in line
+
+
+def test_unit_checks_pass_the_shipped_logs():
+    """No false alarm on the project's simulated logs (d(theta)/dt = q within 5 % there)."""
+    from ffad_opt.flightlog import read_log
+    from ffad_opt.flightlog.schema import unit_slips
+
+    for path in sorted((REPO / "data" / "flighttest").glob("*.csv")):
+        assert unit_slips(read_log(path)) == [], path.name
+
+
+def test_calm_log_with_filter_error_says_why(capsys):
+    """A log simulated without turbulence, --method fem: was a bare Riccati error."""
+    line = _one_line(capsys, "identify", LOG, "--free", "C_Q1_alpha,zeta1,omega1", "--method", "fem")
+    assert line.startswith("ffad-opt identify: error: --method fem: ffad_3000ft_60fps_3211_delta3.csv records no "
+                           "turbulence")
+    assert "gust process noise F12_12 is not identifiable" in line and "use --method oem" in line
+
+
+def test_envelope_notes_altitudes_and_dropped_channels(capsys, tmp_path):
+    """Logs at 1000 and 3000 ft are predicted at 2000 ft: said in text and JSON. A channel in one
+    log only (here an accelerometer added to the 3000 ft log) is named with the log lacking it."""
+    import json
+
+    low = str(REPO / "data" / "flighttest" / "ffad_1000ft_60fps_doublet_delta3.csv")
+    lines = Path(LOG).read_text().splitlines()
+    h = next(i for i, ln in enumerate(lines) if ln and not ln.startswith("#"))
+    lines[h] += ",accel_cb_fwd_fps2"
+    lines[h + 1:] = [ln + ",-32.2" for ln in lines[h + 1:]]
+    high = tmp_path / "high.csv"
+    high.write_text("\n".join(lines) + "\n")
+    assert main(["envelope", low, str(high), "--free", "C_Q1_alpha", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["altitude_ft"] == 2000.0
+    assert any(n.startswith("the logs were flown at 1000..3000 ft: every prediction is at their mean altitude "
+                            "2000 ft") for n in d["notes"]), d["notes"]
+    assert ("not in every log, not fitted: accel_cb_fwd (in high; dropped because "
+            "ffad_1000ft_60fps_doublet_delta3 lacks it)") in d["notes"], d["notes"]

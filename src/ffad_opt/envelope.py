@@ -42,6 +42,8 @@ __all__ = ["BRANCHES", "TestPoint", "StepPrediction", "EnvelopeResult", "envelop
 BRANCHES = {"eta1": "BFF", "eta2": "BT"}
 """Flutter branches predicted (genesis mode -> short name)."""
 DAMPING_FITS = ("linear", "quadratic")
+ALTITUDE_SPREAD_FT = 100.0
+"""Logs whose altitudes span more than this are noted: the predictions are at one altitude."""
 
 
 @dataclass(frozen=True)
@@ -294,7 +296,7 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     from ffad_opt.flightlog import FlightLog, read_log
     from ffad_opt.flutter.inputs import parse_speed_range
     from ffad_opt.flutter.uncertainty import normal_quantile
-    from ffad_opt.identify.ffad_problem import identify_ffad_logs, parameter_units
+    from ffad_opt.identify.ffad_problem import UNCOMMON_NOTE, identify_ffad_logs, parameter_units
 
     t0 = time.perf_counter()
     normal_quantile(confidence)
@@ -334,8 +336,14 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
         single.append(identify_ffad_logs([lg], vehicle, free=free, simulators=sims, **opts))
         tick()
     conds = [_condition(lg) for lg in logs]
+    notes = []
     if altitude_ft is None:
         altitude_ft = float(round(float(np.mean([c[1] for c in conds])), -1))
+        h_lo, h_hi = min(c[1] for c in conds), max(c[1] for c in conds)
+        if h_hi - h_lo > ALTITUDE_SPREAD_FT:
+            notes.append(f"the logs were flown at {h_lo:.0f}..{h_hi:.0f} ft: every prediction is at their mean "
+                         f"altitude {altitude_ft:g} ft (the flutter speed depends on altitude; give --altitude-ft "
+                         "for another)")
     from ffad_opt import atmosphere
 
     atmosphere.check_altitude(float(altitude_ft))
@@ -344,13 +352,14 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
         est = dict(zip(free, map(float, s.result.values[:len(free)])))
         tests.append(_test_point(lab, vehicle.with_params(est, note="identified (one log)"), V, h))
     steps = []
-    notes = []
     for k in range(1, n + 1):
         t1 = time.perf_counter()
         ident = single[0] if k == 1 else identify_ffad_logs(logs[:k], vehicle, free=free, simulators=sims, **opts)
         if k > 1:
             tick()
         r = ident.result
+        if k == n:
+            notes.extend(nt for nt in ident.notes if nt.startswith(UNCOMMON_NOTE))
         if not r.converged:
             notes.append(f"k = {k}: identification not converged ({r.message})")
         pts, sd = predict_flutter(vehicle, free, r, float(altitude_ft), speed_range_kt, confidence, covariance)

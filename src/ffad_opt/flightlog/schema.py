@@ -30,6 +30,7 @@ __all__ = [
     "STRUCTURAL_CHANNELS",
     "CANONICAL_COLUMNS",
     "PLAUSIBLE_RANGE",
+    "unit_slips",
     "ACCEPTED_UNITS",
     "EXCLUSIVE_CHANNELS",
     "METADATA_RE",
@@ -406,3 +407,47 @@ def readonly_array(values: Any, name: str) -> np.ndarray:
 
 
 # --- reading ----------------------------------------------------------------------------------
+
+
+# --- unit plausibility ----------------------------------------------------------------------
+ALPHA_MIN_RANGE_DEG = 0.3
+"""An alpha series spanning less than this while q spans more than :data:`Q_MOVING_DEGPS`."""
+Q_MOVING_DEGPS = 5.0
+"""The pitch-rate range (deg/s) that says the aircraft pitched, so alpha must have moved."""
+
+
+def unit_slips(log: "FlightLog", channels=None) -> list[str]:
+    """Messages for channels whose magnitudes contradict their unit suffix (of ``channels``,
+    default all), from the log alone:
+
+    * ``alpha``: a range under 0.3 deg while ``q`` spans more than 5 deg/s (a pitching
+      manoeuvre moves alpha by a fraction of the pitch-attitude change, i.e. degrees): radians
+      labelled ``_deg``; a median ``|alpha|`` over 40 deg labelled ``_rad``: degrees as radians;
+    * ``theta`` against ``q`` (``d theta/dt = q`` in wings-level flight): the least-squares
+      slope of ``d theta/dt`` on ``q`` near 1/57.3 or 57.3 (within a factor 2) instead of 1: one
+      of them has the wrong unit suffix (only when q spans more than 5 deg/s).
+    """
+    want = set(log.channels if channels is None else channels)
+    ch, units = log.channels, log.units_in_file
+    out = []
+    deg = 180.0 / math.pi
+    q_range = float(np.ptp(ch["q"])) * deg if "q" in ch else 0.0
+    if "alpha" in ch and "alpha" in want:
+        a = ch["alpha"]
+        a_range = float(np.ptp(a)) * deg
+        if units.get("alpha") == "deg" and a_range < ALPHA_MIN_RANGE_DEG and q_range > Q_MOVING_DEGPS:
+            out.append(f"alpha_deg spans only {a_range:.3g} deg while q spans {q_range:.3g} deg/s: the alpha "
+                       "column looks like radians labelled _deg (rename it alpha_rad)")
+        elif units.get("alpha") == "rad" and float(np.median(np.abs(a))) * deg > 40.0:
+            out.append(f"alpha_rad has a median of {float(np.median(np.abs(a))):.3g} rad "
+                       f"({float(np.median(np.abs(a))) * deg:.0f} deg): the alpha column looks like degrees "
+                       "labelled _rad (rename it alpha_deg)")
+    if "theta" in ch and "q" in ch and ({"theta", "q"} & want) and q_range > Q_MOVING_DEGPS and len(log) > 4:
+        dtheta = np.gradient(ch["theta"], log.time_s)
+        q = ch["q"] - np.mean(ch["q"])
+        k = float(np.dot(dtheta - np.mean(dtheta), q) / np.dot(q, q))
+        if any(0.5 * f < abs(k) < 2.0 * f for f in (1 / deg, deg)):
+            names = [_file_column(c, units.get(c))[0] for c in ("theta", "q")]
+            out.append(f"d(theta)/dt = {k:.3g} x q, not 1 x q: {names[0]} and {names[1]} disagree by a factor of "
+                       f"57.3 (deg/rad); one of them has the wrong unit suffix")
+    return out

@@ -188,6 +188,7 @@ def identify_ffad(log, vehicle, spec=None, *, explicit: bool = False,
     log = log if isinstance(log, FlightLog) else read_log(log)
     prob = assemble_ffad_problem(log.channels, spec, explicit=explicit, free=free, outputs=outputs,
                                  estimate_x0=estimate_x0, output_bias=output_bias)
+    check_units([log], [log.source.name if log.source is not None else "the log"], prob.outputs)
     compiled = use_jit(jit, len(log), prob.n_theta)
     res = identify_log(
         log, vehicle, prob.free, start=prob.start, fixed=prob.fixed, bounds=prob.bounds,
@@ -232,6 +233,52 @@ def _segment_names(logs) -> tuple[str, ...]:
     if len(set(names)) != len(names):
         names = [f"{n}_{i + 1}" for i, n in enumerate(names)]
     return tuple(names)
+
+
+def check_units(logs, names, outputs) -> None:
+    """InputError when a fitted output's magnitudes contradict its unit suffix
+    (:func:`ffad_opt.flightlog.schema.unit_slips`): a fit to it would only report "poor fit"."""
+    from ffad_opt.errors import InputError
+    from ffad_opt.flightlog.schema import unit_slips
+
+    for lg, nm in zip(logs, names):
+        slips = unit_slips(lg, outputs)
+        if slips:
+            raise InputError(f"{lg.source if lg.source is not None else nm}: {slips[0]}")
+
+
+UNCOMMON_NOTE = "not in every log, not fitted"
+
+
+def uncommon_channel_notes(logs, names, outputs) -> list[str]:
+    """One note per set of output channels that some logs have and others lack (so they are
+    not fitted): which channels, in which logs, missing from which."""
+    from .ffad import OUTPUTS
+
+    groups: dict[tuple, list[str]] = {}
+    for o in OUTPUTS:
+        have = tuple(nm for lg, nm in zip(logs, names) if o in lg.channels)
+        if o not in outputs and have and len(have) < len(logs):
+            groups.setdefault(have, []).append(o)
+    out = []
+    for have, chans in groups.items():
+        lack = [nm for nm in names if nm not in have]
+        out.append(f"{UNCOMMON_NOTE}: {', '.join(chans)} (in {', '.join(have)}; dropped because "
+                   f"{', '.join(lack)} {'lacks' if len(lack) == 1 else 'lack'} {'it' if len(chans) == 1 else 'them'})")
+    return out
+
+
+def calm_fem_message(logs, exc) -> str:
+    """The message of a filter-error run whose Riccati equation failed: on a log without (or
+    with little) turbulence the gust process noise is not identifiable (it goes to zero, and
+    with it the stabilizing filter gain), so the answer is output error."""
+    calm = [str(lg.source.name if lg.source is not None else f"log {i + 1}") for i, lg in enumerate(logs)
+            if lg.source is not None and "turbulence" not in lg.metadata and "generator" in lg.metadata]
+    which = (f"{', '.join(calm)} record{'' if len(calm) > 1 else 's'} no turbulence (no '# turbulence:' line), so "
+             if calm else "")
+    return (f"--method fem: {which}the gust process noise F12_12 is not identifiable from "
+            f"{'these logs' if len(logs) > 1 else 'this log'} (the filter Riccati equation failed: {exc}); "
+            "use --method oem for a calm log")
 
 
 def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[str] | None = None,
@@ -298,9 +345,8 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
     notes = []
     if outputs is None:
         outputs = tuple(o for o in OUTPUTS if all(o in lg.channels for lg in logs))
-        dropped = [o for o in OUTPUTS if o not in outputs and any(o in lg.channels for lg in logs)]
-        if dropped:
-            notes.append(f"not in every log, not fitted: {', '.join(dropped)}")
+    notes.extend(uncommon_channel_notes(logs, names, outputs))
+    check_units(logs, names, outputs)
     trimmer = Trimmer(build_model(v_start), v_start.elevator)
     data = []
     for lg, nm in zip(logs, names):
@@ -363,5 +409,10 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
                 model.states, prob.outputs, [d.Z for d in data], [float(d.t[1] - d.t[0]) for d in data]))
         if method == "fem" and "jit" not in opts:   # the filter recursion's own compile decision
             opts["jit"] = use_jit(jit, sum(len(d.t) for d in data), n_theta * FEM_JIT_WEIGHT)
-        res = run_method(method, prob, st, opts, max_iter=max_iter, tol=tol, optimizer=optimizer)
+        try:
+            res = run_method(method, prob, st, opts, max_iter=max_iter, tol=tol, optimizer=optimizer)
+        except IdentificationError as exc:
+            if method != "fem" or "Riccati" not in str(exc):
+                raise
+            raise IdentificationError(calm_fem_message(logs, exc)) from None
     return FFADLogsIdentification(res, tuple(data), names, int(nsub), build_s, prob, st, compiled, tuple(notes))
