@@ -264,3 +264,13 @@ def test_envelope_notes_altitudes_and_dropped_channels(capsys, tmp_path):
                             "2000 ft") for n in d["notes"]), d["notes"]
     assert ("not in every log, not fitted: accel_cb_fwd (in high; dropped because "
             "ffad_1000ft_60fps_doublet_delta3 lacks it)") in d["notes"], d["notes"]
+
+
+def test_unused_throttle_column_is_warned_on_stderr(capsys, tmp_path):
+    """throttle_nd has no throttle-to-thrust map: the column is not used; said in one stderr line
+    (also with --json, where the note was only inside the JSON)."""
+    log = tmp_path / "throttle.csv"
+    log.write_text(Path(LOG).read_text().replace("thrust_lbf", "throttle_nd"))
+    assert main(["identify", str(log), "--free", "CL_alpha", "--json"]) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if "throttle" in ln]
+    assert len(err) == 1 and err[0].startswith("ffad-opt identify: warning: the log has no usable throttle_nd")

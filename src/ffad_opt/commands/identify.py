@@ -235,6 +235,11 @@ def run(args) -> int:
     for wn in r.warnings:   # unstable-plant warnings also on stderr (issue 7)
         if wn.startswith(STDERR_PREFIXES):
             print(f"ffad-opt identify: warning: {wn}", file=sys.stderr)
+    from ffad_opt.identify.ffad_problem import UNCOMMON_NOTE
+
+    for nt in report.get("notes") or ():   # a column of the log left unused: also on stderr (issue 16)
+        if nt.startswith(UNCOMMON_NOTE) or "throttle_nd (no throttle-to-thrust map)" in nt:
+            print(f"ffad-opt identify: warning: {nt}", file=sys.stderr)
     if not r.converged:
         print(f"ffad-opt identify: not converged ({r.message}); the estimates printed are the last iterate "
               f"(exit status {NOT_CONVERGED_EXIT})", file=sys.stderr)
