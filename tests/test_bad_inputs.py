@@ -112,7 +112,7 @@ def test_ctrl_c_during_monte_carlo_is_one_line(id_json):
     draws run on a 2-process local cluster: exit 130, exactly one line, no process left.
     Before: every worker printed its KeyboardInterrupt and the scheduler its lost-data and
     closed-comm tracebacks (75-439 lines)."""
-    p = subprocess.Popen([*CLI, "flutter-boundary", "--identified", str(id_json), "--monte-carlo", "20000",
+    p = subprocess.Popen([*CLI, "flutter-boundary", "--identified", str(id_json), "--monte-carlo", "100000",
                           "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                          start_new_session=True, cwd=REPO)
     try:
