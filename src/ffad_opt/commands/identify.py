@@ -86,16 +86,9 @@ def add_arguments(p) -> None:
 
 # ------------------------------------------------------------------------------------------
 def _names(text, option):
-    from ffad_opt.errors import InputError
+    from ffad_opt.commands._common import parse_names
 
-    if text is None:
-        return None
-    out = [t.strip() for t in text.split(",") if t.strip()]
-    if not out:
-        raise InputError(f"{option}: empty list")
-    if len(set(out)) != len(out):
-        raise InputError(f"{option}: duplicate names in {text!r}")
-    return tuple(out)
+    return parse_names(text, option)
 
 
 def _check_args(args):
@@ -264,6 +257,11 @@ def run(args) -> int:
     for wn in r.warnings:   # unstable-plant warnings also on stderr (issue 7)
         if wn.startswith(STDERR_PREFIXES):
             print(f"ffad-opt identify: warning: {wn}", file=sys.stderr)
+    from ffad_opt.identify.ffad_problem import UNCOMMON_NOTE
+
+    for nt in report.get("notes") or ():   # a column of the log left unused: also on stderr (issue 16)
+        if nt.startswith(UNCOMMON_NOTE) or "throttle_nd (no throttle-to-thrust map)" in nt:
+            print(f"ffad-opt identify: warning: {nt}", file=sys.stderr)
     if not r.converged:
         print(f"ffad-opt identify: not converged ({r.message}); the estimates printed are the last iterate "
               f"(exit status {NOT_CONVERGED_EXIT})", file=sys.stderr)
@@ -364,13 +362,42 @@ def _read_ffad_log(args, path):
     from ffad_opt.flightlog import read_log
     from ffad_opt.progress import Progress
 
-    with Progress("identify: reading") as progress:
-        log = read_log(path, progress=progress)
+    from ffad_opt.errors import FlightLogError
+
+    try:
+        with Progress("identify: reading") as progress:
+            log = read_log(path, progress=progress)
+    except FlightLogError:
+        _refuse_other_record(path)
+        raise
     if args.start_s is not None or args.end_s is not None:
         log = log.window(args.start_s, args.end_s)
     if args.decimate is not None and args.decimate > 1:
         log = log.decimate(args.decimate)
     return log
+
+
+def _refuse_other_record(path):
+    """InputError naming the problem file when ``path`` (not a CSV flight log) is a record of
+    the HFB-320 or FVSysID cases, which are read through their problem files."""
+    from pathlib import Path
+
+    from ffad_opt.errors import FfadError, InputError
+
+    p = Path(path)
+    if p.suffix.lower() == ".asc":
+        from ffad_opt.identify.hfb320 import read_asc
+
+        try:
+            rec = read_asc(p)
+        except (FfadError, OSError, ValueError):
+            return
+        raise InputError(f"{path}: this looks like an HFB-320 record ({rec.data.shape[1]} whitespace-separated "
+                         f"columns, {len(rec.t)} rows), not an FFAD CSV flight log; identify it with "
+                         "--problem problems/hfb320/oem.toml (or fem.toml)")
+    if p.suffix.lower() == ".mat":
+        raise InputError(f"{path}: a MATLAB .mat record, not an FFAD CSV flight log; the FVSysID cases read it "
+                         "through their problem file, e.g. --problem problems/fvsysid/attas-short-period.toml")
 
 
 def _run_ffad(args, spec):
