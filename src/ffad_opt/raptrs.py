@@ -12,6 +12,11 @@ names of the UMN UAV Lab's RAPTRS loaders); the wing stations are the mean of th
 right sensors (the symmetric part, like the surfaces).  ``docs/flight-logs.md`` documents the
 mapping.
 
+:func:`write_raptrs` is the inverse, for sample and test files: it writes a ``FlightLog`` in
+this layout (the default dataset of every signal, both sides of a pair equal, true airspeed
+turned back into indicated airspeed with the log's altitude), so that :func:`read_raptrs` gives
+the log back.  ``scripts/make_raptrs_sample.py`` uses it for ``data/flighttest/*_raptrs.h5``.
+
 h5py is imported inside the functions, so importing this module is cheap.
 """
 from __future__ import annotations
@@ -27,7 +32,7 @@ import numpy as np
 from ffad_opt.errors import FlightLogError
 from ffad_opt.flightlog import FlightLog, format_number
 
-__all__ = ["SOURCES", "Source", "ACCEL_SIDES", "read_raptrs", "is_hdf5"]
+__all__ = ["SOURCES", "Source", "ACCEL_SIDES", "read_raptrs", "is_hdf5", "raptrs_datasets", "write_raptrs"]
 
 _FT_PER_M = 1.0 / 0.3048
 
@@ -345,3 +350,52 @@ def _sha256(p: Path) -> str:
         for chunk in iter(lambda: fh.read(1 << 20), b""):
             digest.update(chunk)
     return digest.hexdigest()
+
+
+def raptrs_datasets(log: FlightLog) -> dict[str, np.ndarray]:
+    """The RAPTRS datasets (SI units, each signal's default path) that :func:`read_raptrs` reads
+    back as ``log``: ``Time_us`` (integer microseconds), both sides of every surface pair and
+    of the wing accelerometers equal to the symmetric value, indicated airspeed
+    ``IAS = TAS sqrt(sigma(h))`` with the log's altitude.  A channel RAPTRS does not log
+    (``thrust``: it logs the motor command) is left out; a log without the channels the reader
+    requires (``delta1..4``, ``airspeed``, ``alpha``, ``theta``, ``q``, ``az``, ``altitude`` for
+    the airspeed) is refused with :class:`FlightLogError`."""
+    from ffad_opt import atmosphere
+
+    ch = log.channels
+    missing = [c for c in ("delta1", "delta2", "delta3", "delta4", "airspeed", "alpha", "theta", "q", "az",
+                           "altitude") if c not in ch]
+    if missing:
+        raise FlightLogError(f"{log.source or 'flight log'}: cannot write a RAPTRS log without "
+                             f"{', '.join(missing)} (RAPTRS logs every one of them)")
+    out: dict[str, np.ndarray] = {_BY_KEY["time"].paths[0]: np.rint(log.time_s * 1e6).astype(np.uint64)}
+    for key in ("delta1_L", "delta1_R", "delta2_L", "delta2_R", "delta3_L", "delta3_R", "delta4_L", "delta4_R"):
+        out[_BY_KEY[key].paths[0]] = np.array(ch[key.split("_")[0]], dtype=np.float64)
+    if "throttle" in ch:
+        out[_BY_KEY["throttle"].paths[0]] = np.array(ch["throttle"], dtype=np.float64)
+    sigma = np.asarray(atmosphere.density_ratio(np.asarray(ch["altitude"], float)), float)
+    si = {"airspeed": ch["airspeed"] * np.sqrt(sigma), "alpha": ch["alpha"], "theta": ch["theta"], "q": ch["q"],
+          "az": ch["az"], "altitude": ch["altitude"]}
+    for channel, keys in ACCEL_SIDES.items():
+        if channel in ch:
+            si.update({k: ch[channel] for k in keys})
+    for key, values in si.items():
+        out[_BY_KEY[key].paths[0]] = np.asarray(values, dtype=np.float64) / _BY_KEY[key].factor
+    return out
+
+
+def write_raptrs(path: str | os.PathLike, log: FlightLog, attributes: Mapping[str, str] | None = None) -> Path:
+    """Write ``log`` as a RAPTRS-layout HDF5 file at ``path`` (:func:`raptrs_datasets`), with
+    ``attributes`` (e.g. provenance) as attributes of the root group.  A plain writer: commands
+    and scripts call it through :class:`ffad_opt.output_files.OutputFiles` (atomic, never an
+    input, ``--force``)."""
+    import h5py
+
+    datasets = raptrs_datasets(log)
+    p = Path(path)
+    with h5py.File(p, "w", track_order=True) as fh:
+        for key, value in (attributes or {}).items():
+            fh.attrs[key] = str(value)
+        for name, values in datasets.items():
+            fh.create_dataset(name, data=values)
+    return p
