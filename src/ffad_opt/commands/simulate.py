@@ -31,7 +31,7 @@ def add_arguments(p) -> None:
     p.add_argument("--seed", type=int, default=None,
                    help="noise and turbulence seed (default: drawn and recorded in the log)")
     p.add_argument("--turbulence", type=float, default=0.0, metavar="SIGMA_W_FPS",
-                   help="Dryden vertical gust of this rms, ft/s (MIL-HDBK-1797, L_w = altitude; default 0: none)")
+                   help="Dryden vertical gust of this rms, ft/s (MIL-HDBK-1797 scale length: L_w = altitude from 10 to 1000 ft, linear to 1750 ft at 2000 ft, 1750 ft above; default 0: none)")
     p.add_argument("--structural-sensors", action="store_true",
                    help="also write the structural accelerometer columns accel_cb_fwd_fps2 ... accel_wing_aft_fps2")
     p.add_argument("--out", required=True, metavar="FILE.csv", help="output CSV flight log")
