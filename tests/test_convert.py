@@ -262,3 +262,74 @@ def test_command_module_imports_nothing_heavy():
         "assert not heavy, heavy"
     )
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+# ---------------------------------------------------------------- the writer and the sample log
+REPO = Path(__file__).resolve().parents[1]
+SAMPLE_H5 = REPO / "data" / "flighttest" / "ffad_3000ft_60fps_3211_delta3_raptrs.h5"
+
+
+def test_write_raptrs_round_trip(h5file, tmp_path):
+    """write_raptrs is the inverse of read_raptrs: the read log written and read again gives the
+    same channels (tolerance: the IAS <-> TAS factor sqrt(sigma) applied twice, a few ulp)."""
+    from ffad_opt.raptrs import raptrs_datasets, write_raptrs
+
+    log = read_raptrs(h5file)
+    out = write_raptrs(tmp_path / "again.h5", log, {"generator": "test"})
+    back = read_raptrs(out)
+    np.testing.assert_array_equal(back.time_s, log.time_s)   # integer microseconds, exact at 50 Hz
+    assert list(back.channels) == list(log.channels)
+    for name, values in log.channels.items():
+        np.testing.assert_allclose(back.channels[name], values, rtol=1e-14, atol=1e-17, err_msg=name)
+    with h5py.File(out, "r") as fh:
+        assert fh.attrs["generator"] == "test"
+        assert fh["/Sensors/Fmu/Time_us"].dtype == np.uint64
+        # both sides of a pair hold the symmetric value
+        np.testing.assert_array_equal(fh["/Control/cmdTE2L_rad"][()], fh["/Control/cmdTE2R_rad"][()])
+    assert set(raptrs_datasets(log)) == {
+        "/Sensors/Fmu/Time_us", *(f"/Control/cmdTE{i}{s}_rad" for i in range(1, 5) for s in "LR"),
+        "/Control/cmdMotor_nd", "/Sensor-Processing/vIAS_ms", "/Sensor-Processing/alpha_rad",
+        "/Sensor-Processing/Pitch_rad", "/Sensor-Processing/GyroY_rads", "/Sensor-Processing/AccelZ_mss",
+        "/Sensor-Processing/Alt_m"}
+
+
+def test_write_raptrs_refuses_a_log_without_a_required_channel(tmp_path):
+    from ffad_opt.flightlog import FlightLog
+    from ffad_opt.raptrs import write_raptrs
+
+    log = FlightLog(np.arange(3) * 0.02, {"alpha": np.zeros(3), "q": np.zeros(3)})
+    with pytest.raises(FlightLogError, match="without delta1, delta2, delta3, delta4, airspeed, theta, az, altitude"):
+        write_raptrs(tmp_path / "x.h5", log)
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_committed_sample_converts_and_matches_its_sidecar(tmp_path):
+    """The sample data/flighttest/*_raptrs.h5: its sidecar's hash, 251 samples (5 s at 50 Hz), the
+    14 channels, and the simulated values (the sidecar's trim: elevator -3.667 deg before the
+    3-2-1-1 at 1 s; airspeed near 60 ft/s after IAS -> TAS)."""
+    import hashlib
+    import json
+
+    side = json.loads(SAMPLE_H5.with_suffix(".json").read_text())
+    assert side["log_sha256"] == hashlib.sha256(SAMPLE_H5.read_bytes()).hexdigest()
+    log = read_raptrs(SAMPLE_H5)
+    assert len(log) == side["simulated_log"]["samples"] == 251
+    assert list(log.channels) == ["delta1", "delta2", "delta3", "delta4", "airspeed", "alpha", "theta", "q", "az",
+                                  "altitude", "accel_cb_fwd", "accel_cb_aft", "accel_wing_fwd", "accel_wing_aft"]
+    trim_d3 = math.radians(side["simulated_log"]["trim"]["controls_deg"]["delta3"])
+    np.testing.assert_allclose(log.channels["delta3"][log.time_s < 1.0], trim_d3, rtol=1e-15)
+    assert abs(np.mean(log.channels["airspeed"][log.time_s < 1.0]) - 60.0) < 0.3   # noise 0.3 ft/s per sample
+    out = tmp_path / "sample.csv"
+    assert main(["convert", str(SAMPLE_H5), "--out", str(out)]) == 0
+    back = read_log(out)
+    for name, values in log.channels.items():
+        np.testing.assert_allclose(back.channels[name], values, rtol=1e-14, atol=1e-16, err_msg=name)
+
+
+def test_sample_script_reproduces_the_committed_sample():
+    """scripts/make_raptrs_sample.py --check regenerates the sample (simulate with its recorded
+    seed, write_raptrs) and compares the converted values: identical (max difference 0)."""
+    proc = subprocess.run([sys.executable, str(REPO / "scripts" / "make_raptrs_sample.py"), "--check"],
+                          capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "max difference 0 ok" in proc.stdout

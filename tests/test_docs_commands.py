@@ -422,3 +422,25 @@ def test_number_checks():
     unquoted = "27.14: not quoted in the Markdown between the command and its marker"
     assert check_expectations(ex, "46.716 27.144") == [unquoted, "'BFF': not in the output"]
     assert check_expectations(ex, "46.73 27.14 BFF") == ["46.72: not printed by the command", unquoted]
+
+
+def test_dryden_scale_length_is_stated_as_the_code_computes():
+    """simulate --help, docs/flight-logs.md and docs/identification.md state the MIL-HDBK-1797 scale
+    length that ffad_opt.turbulence computes (issue 16: they gave three different ones)."""
+    from ffad_opt.commands import simulate
+    from ffad_opt.turbulence import length_scale_w_ft
+
+    # the code: L_w = h from 10 to 1000 ft (10 ft below), linear to 1750 ft at 2000 ft, 1750 ft above
+    assert [length_scale_w_ft(h) for h in (0.0, 5.0, 500.0, 1000.0, 1500.0, 2000.0, 3000.0, 10000.0)] == \
+        [10.0, 10.0, 500.0, 1000.0, 1375.0, 1750.0, 1750.0, 1750.0]
+    import argparse
+
+    parser = argparse.ArgumentParser()
+    simulate.add_arguments(parser)
+    help_text = " ".join(next(a.help for a in parser._actions if "--turbulence" in a.option_strings).split())
+    assert "L_w = altitude from 10 to 1000 ft, linear to 1750 ft at 2000 ft, 1750 ft above" in help_text
+    logs = " ".join((REPO / "docs" / "flight-logs.md").read_text(encoding="utf-8").split())
+    assert "`L_w = h` from 10 ft to 1000 ft, the 10 ft value below, linear from 1000 ft to 1750 ft " \
+           "between 1000 and 2000 ft, 1750 ft above: 1750 ft at the usual 3000 ft" in logs
+    ident = " ".join((REPO / "docs" / "identification.md").read_text(encoding="utf-8").split())
+    assert "L_w = 3000 ft:" not in ident and "1750 ft at 3000 ft" in ident
