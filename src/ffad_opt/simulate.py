@@ -47,6 +47,16 @@ Sensor noise
     ``numpy.random.default_rng(seed)`` and the channels are drawn in :data:`NOISE_STD` order,
     so a seed reproduces the noise exactly; without a seed one is drawn and recorded.
 
+Timing elements
+    The vehicle's ``[timing]`` elements (or ``--set servo_tau_s=0.02`` ...; :mod:`ffad_opt.timing`)
+    act in the truth: servos and input delays between the logged surface *commands* and the
+    deflections (the log then says ``# surface_columns: commands``), output delays and sensor
+    filters on the logged sensor channels (``body``: airspeed, alpha, theta, q, nz, altitude;
+    ``structural``: the accelerometers).  Delays are Pade approximants of the order that keeps
+    the phase error below :data:`~ffad_opt.timing.SIM_PADE_TOL_RAD` at the log's Nyquist
+    frequency, and the RK4 step is shortened for the elements' fastest eigenvalue.  With every
+    element none (the default) nothing is added: the log is bit-for-bit the one without them.
+
 Divergence (documented choice: **refuse**)
     After integration every sample is checked against the model's validity range
     (:data:`LIMITS`: finite states, ``|alpha| <= alpha_max_deg``, airspeed within 50-150 % of
@@ -180,6 +190,7 @@ class SimulationResult:
             "turbulence": dict(self.info.get("turbulence", {"enabled": False, "sigma_w_fps": 0.0})),
             "structural_sensors": bool(self.info.get("structural_sensors", False)),
             "truth_parameters": dict(self.parameters),
+            **({"timing": {k: v for k, v in self.info["timing"].items() if k != "x"}} if "timing" in self.info else {}),
         }
 
 
@@ -288,7 +299,8 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
     :class:`SimulationDivergedError` if the flight diverges.
     """
     from ffad_opt import __version__
-    from ffad_opt.eom import OUTPUT_NAMES, build_model
+    from ffad_opt import timing as _timing
+    from ffad_opt.eom import INPUT_NAMES, NX, OUTPUT_NAMES, build_model
     from ffad_opt.trim import Trimmer
     from ffad_opt.vehicle import SURFACES, Vehicle, load_vehicle
 
@@ -313,15 +325,35 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
 
     veh = vehicle if isinstance(vehicle, Vehicle) else load_vehicle(vehicle)
     overrides = {k: float(v) for k, v in (overrides or {}).items()}
-    if overrides:
-        veh = veh.with_params(overrides, note="set for the simulation")
+    veh_over, timing_over = _timing.split_overrides(overrides, SURFACES)
+    if veh_over:
+        veh = veh.with_params(veh_over, note="set for the simulation")
+    tvals = _timing.check_values({**dict(getattr(veh, "timing", {})), **timing_over}, SURFACES, "--set")
+    sensors = _timing.sensor_groups(("airspeed", "alpha", "theta", "q", "nz", "h")
+                                    + (tuple(c[:-len("_fps2")] for c in STRUCTURAL_COLUMNS) if structural_sensors else ()))
+    tplan = _timing.plan(tvals, SURFACES, sensors, nyquist_radps=math.pi * float(rate_hz),
+                         tol_rad=_timing.SIM_PADE_TOL_RAD)
+    inner = getattr(simulator, "model", None)
+    inner = inner.base if isinstance(inner, _timing.TimedModel) else inner
     if (simulator is not None and simulator.model.vehicle.params == veh.params and simulator.rate_hz == float(rate_hz)
-            and isinstance(simulator.model, GustModel) == gust):
-        model = simulator.model.base if gust else simulator.model
+            and isinstance(inner, GustModel) == gust
+            and getattr(simulator.model, "plan", _timing.Plan()) == tplan
+            and dict(getattr(simulator.model, "values", {})) == {n: tvals[n] for n in tplan.param_names}):
+        model = inner.base if gust else inner
     else:
         model = build_model(veh)
-        simulator = Simulator(GustModel.of(model) if gust else model, rate_hz, max_step_s)
+        inner = GustModel.of(model) if gust else model
+        step = max_step_s
+        if not tplan.empty:
+            inner = _timing.timed_model(inner, tplan, tvals, INPUT_NAMES + (("w_g",) if gust else ()), OUTPUT_NAMES)
+            step = min(max_step_s, _timing.STEP_OMEGA_H / tplan.fastest_radps(tvals))
+        simulator = Simulator(inner, rate_hz, step)
     op = Trimmer(model, veh.elevator).trim(float(altitude_ft), float(airspeed_fps))
+    timed = isinstance(simulator.model, _timing.TimedModel)
+    p_sim = simulator.model.parameters(op.p) if timed else op.p
+
+    def x_start_of(x, u):   # the timing elements at their steady state for the trim
+        return _timing.steady_state(simulator.model.aug, x, u, p_sim) if timed else x
 
     dmax = veh.params["delta_max_deg"]
     U = np.tile(op.u, (t.size, 1))
@@ -343,7 +375,8 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
         nb = int(round(TURBULENCE_BURN_IN_S * float(rate_hz)))
         w_all = turbulence.gust_samples(nb + t.size, 1.0 / float(rate_hz), sigma_w, L_w, op.airspeed_fps,
                                         np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,))))
-        Xb, _ = simulator.run(op.x, np.column_stack([np.tile(op.u, (nb + 1, 1)), w_all[:nb + 1]]), op.p)
+        Xb, _ = simulator.run(x_start_of(op.x, np.append(op.u, 0.0)),
+                              np.column_stack([np.tile(op.u, (nb + 1, 1)), w_all[:nb + 1]]), p_sim)
         x_start, w_g = Xb[-1], w_all[nb:]
         turb = {"enabled": True, "model": "Dryden vertical gust (MIL-HDBK-1797 / MIL-F-8785C)",
                 "sigma_w_fps": sigma_w, "L_w_ft": L_w, "length_model": "mil-hdbk-1797 (L_w = h to 1000 ft, 1750 ft above 2000 ft)",
@@ -352,8 +385,9 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
                 "entry": "alpha_g = w_g / V in the aerodynamic coefficients (w_g positive up); "
                          "sampled at the log rate, linearly interpolated between samples",
                 "burn_in_s": nb / float(rate_hz), "rms_fps": float(np.sqrt(np.mean(w_g**2)))}
-    X, Y = (simulator.run(x_start, np.column_stack([U, w_g]), op.p, progress=progress) if gust
-            else simulator.run(op.x, U, op.p, progress=progress))   # progress(done, total): ffad_opt.progress
+    X, Y = (simulator.run(x_start, np.column_stack([U, w_g]), p_sim, progress=progress) if gust
+            else simulator.run(x_start_of(op.x, op.u), U, p_sim, progress=progress))   # progress: ffad_opt.progress
+    X_timing, X = X[:, NX:], X[:, :NX]
     _check_limits(t, X, Y, op, veh, lambda: _unstable_modes(model, op), turbulent=gust)
 
     iy = {n: i for i, n in enumerate(OUTPUT_NAMES)}
@@ -426,6 +460,10 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
         "noise_scale": _fmt(noise_scale) if noise else "none",
         "seed": str(seed) if seed is not None else "none",
     }
+    if not tplan.empty:
+        meta["timing"] = _timing.describe(tplan, tvals)
+        if any(e.side == "input" for e in tplan.elements):
+            meta["surface_columns"] = "commands"
     if gust:
         meta["turbulence"] = (f"Dryden vertical gust (MIL-HDBK-1797), sigma_w {sigma_w:g} ft/s, L_w {L_w:g} ft, "
                               f"alpha_g = w_g/V, seed {seed} (stream spawn_key 1)")
@@ -435,7 +473,10 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
         step_s=simulator.step_s, substeps=simulator.substeps,
         info={"maneuver": man, "rate_hz": float(rate_hz), "duration_s": float(t[-1]), "noise_scale": noise_scale,
               "vehicle_path": veh.path, "simulator": simulator, "turbulence": turb,
-              "structural_sensors": bool(structural_sensors)},
+              "structural_sensors": bool(structural_sensors),
+              **({"timing": {"elements": _timing.describe(tplan, tvals),
+                             "values": {n: tvals[n] for n in tplan.param_names},
+                             "states": list(tplan.state_names), "x": X_timing}} if not tplan.empty else {})},
         gust_fps=w_g,
     )
     res.wall_s = time.perf_counter() - wall0

@@ -5,7 +5,9 @@ reference, elevator, thrust_model, optional ``extends``) and a ``[parameters]`` 
 entries are ``NAME = { value = ..., unit = "...", source = "..." }``.  ``source`` cites the
 paper's table or equation, or says "assumed" and why.  A file that ``extends`` another
 inherits its parameters and may override some of them; it may also carry a free-form
-``[calibration]`` table (the record of how overridden values were fitted).
+``[calibration]`` table (the record of how overridden values were fitted) and a ``[timing]``
+table of servo, delay and sensor-filter elements (entries like ``[parameters]``; names, units
+and method in :mod:`ffad_opt.timing`; absent or 0 = none).
 
 The schema (the set of parameter names) is :data:`PARAMETER_NAMES`; an unknown or missing
 name is a :class:`~ffad_opt.errors.VehicleDataError` naming the file and the field.
@@ -98,7 +100,10 @@ class Vehicle:
     sources: Mapping[str, str]
     calibration: Mapping[str, object] = field(default_factory=dict)
     path: str = ""
-    files: tuple = ()   # every file read: this one and those it extends (never overwritten by a command)
+    files: tuple = ()
+    #: timing elements (``[timing]``, :mod:`ffad_opt.timing`): name -> value, and its provenance
+    timing: Mapping[str, float] = field(default_factory=dict)
+    timing_sources: Mapping[str, str] = field(default_factory=dict)   # every file read: this one and those it extends (never overwritten by a command)
 
     def __post_init__(self):
         missing = [n for n in PARAMETER_NAMES if n not in self.params]
@@ -198,7 +203,7 @@ def _raw(path: Path, depth: int = 0) -> dict:
     if depth > 4:
         raise VehicleDataError(f"{path}: 'extends' chain too deep")
     doc = _read_toml(path)
-    unknown_sections = set(doc) - {"vehicle", "parameters", "calibration"}
+    unknown_sections = set(doc) - {"vehicle", "parameters", "calibration", "timing"}
     if unknown_sections:
         raise VehicleDataError(f"{path}: unknown section(s) {', '.join(sorted(unknown_sections))}")
     head = doc.get("vehicle")
@@ -210,7 +215,8 @@ def _raw(path: Path, depth: int = 0) -> dict:
     params_in = doc.get("parameters", {})
     if not isinstance(params_in, dict):
         raise VehicleDataError(f"{path}: [parameters] must be a table")
-    base: dict = {"vehicle": {}, "values": {}, "units": {}, "sources": {}, "calibration": {}, "files": ()}
+    base: dict = {"vehicle": {}, "values": {}, "units": {}, "sources": {}, "calibration": {}, "files": (),
+                  "timing": {}}
     if "extends" in head:
         try:
             base_path = _resolve(head["extends"], path.parent)
@@ -223,7 +229,14 @@ def _raw(path: Path, depth: int = 0) -> dict:
     out = {"vehicle": {**base["vehicle"], **{k: v for k, v in head.items() if k != "extends"}},
            "values": dict(base["values"]), "units": dict(base["units"]), "sources": dict(base["sources"]),
            "calibration": {**base["calibration"], **doc.get("calibration", {})},
-           "files": (str(path),) + tuple(base["files"])}
+           "files": (str(path),) + tuple(base["files"]), "timing": dict(base["timing"])}
+    timing_in = doc.get("timing", {})
+    if not isinstance(timing_in, dict):
+        raise VehicleDataError(f"{path}: [timing] must be a table")
+    for name, entry in timing_in.items():
+        if not isinstance(entry, dict) or "value" not in entry or "source" not in entry or set(entry) - _ENTRY_KEYS:
+            raise VehicleDataError(f"{path}: timing.{name}: expected {{ value = ..., unit = ..., source = ... }}")
+        out["timing"][name] = (entry["value"], entry["source"])
     for name, entry in params_in.items():
         where = f"{path}: parameters.{name}"
         if name not in PARAMETER_NAMES:
@@ -247,6 +260,9 @@ def load_vehicle(name_or_path: str | Path = "ffad") -> Vehicle:
     path = _resolve(name_or_path)
     raw = _raw(path)
     head = raw["vehicle"]
+    from ffad_opt.timing import check_values
+
+    timing = check_values({k: v for k, (v, _) in raw["timing"].items()}, SURFACES, f"{path}: [timing]")
     for key in ("name", "elevator", "thrust_model"):
         if key not in head:
             raise VehicleDataError(f"{path}: missing vehicle.{key}")
@@ -256,4 +272,5 @@ def load_vehicle(name_or_path: str | Path = "ffad") -> Vehicle:
         thrust_model=str(head["thrust_model"]), params=raw["values"],
         units=MappingProxyType(raw["units"]), sources=MappingProxyType(raw["sources"]),
         calibration=MappingProxyType(raw["calibration"]), path=str(path), files=raw["files"],
+        timing=MappingProxyType(timing), timing_sources=MappingProxyType({k: s for k, (_, s) in raw["timing"].items()}),
     )

@@ -13,7 +13,8 @@ Modules: :mod:`.schema` (channels, units, the :class:`FlightLog` type), :mod:`.r
 from ffad_opt.flightlog.reader import read_log
 from ffad_opt.flightlog.schema import (ACCEPTED_UNITS, CANONICAL_COLUMNS, CHANNEL_UNITS, G0_FPS2, GAP_FACTOR,
                                        INPUT_CHANNELS, JITTER_TOLERANCE, OUTPUT_CHANNELS,
-                                       STRUCTURAL_CHANNELS, FlightLog, format_number, parse_column)
+                                       STRUCTURAL_CHANNELS, SURFACE_COLUMNS_KEY, FlightLog, format_number,
+                                       parse_column, surface_columns)
 from ffad_opt.flightlog.writer import write_log
 
 __all__ = [
@@ -31,4 +32,6 @@ __all__ = [
     "G0_FPS2",
     "GAP_FACTOR",
     "JITTER_TOLERANCE",
+    "SURFACE_COLUMNS_KEY",
+    "surface_columns",
 ]

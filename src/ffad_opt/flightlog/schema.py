@@ -24,6 +24,9 @@ from ffad_opt.errors import FlightLogError
 
 __all__ = [
     "FlightLog",
+    "SURFACE_COLUMNS_KEY",
+    "SURFACE_COLUMN_KINDS",
+    "surface_columns",
     "CHANNEL_UNITS",
     "INPUT_CHANNELS",
     "OUTPUT_CHANNELS",
@@ -367,3 +370,19 @@ def readonly_array(values: Any, name: str) -> np.ndarray:
 
 
 # --- reading ----------------------------------------------------------------------------------
+
+
+SURFACE_COLUMNS_KEY = "surface_columns"
+"""Metadata key saying what the surface columns ``delta1..4`` are: ``measured`` (deflections,
+the default when the line is absent) or ``commands`` (servo and input-delay elements then act,
+:mod:`ffad_opt.timing`)."""
+SURFACE_COLUMN_KINDS = ("measured", "commands")
+
+
+def surface_columns(log: "FlightLog") -> str:
+    """``"measured"`` or ``"commands"`` from the log's ``# surface_columns:`` line (absent: measured)."""
+    kind = log.metadata.get(SURFACE_COLUMNS_KEY, "measured").strip().lower()
+    if kind not in SURFACE_COLUMN_KINDS:
+        raise FlightLogError(f"{log.source or 'flight log'}: metadata '{SURFACE_COLUMNS_KEY}: {kind}' must be "
+                             f"{' or '.join(SURFACE_COLUMN_KINDS)}")
+    return kind

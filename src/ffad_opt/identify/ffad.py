@@ -147,11 +147,13 @@ def default_substeps(vehicle_params: Mapping[str, float], dt: float) -> int:
 # --------------------------------------------------------------------------------------------
 # substepped simulator: identify.simulator.build_simulator with substeps, plus the equilibrium x0
 # --------------------------------------------------------------------------------------------
-def _equilibrium_function(model: OutputErrorModel, gamma0: float, keep_theta: bool) -> ca.Function:
+def _equilibrium_function(model: OutputErrorModel, gamma0: float, keep_theta: bool,
+                          steady: ca.Function | None = None) -> ca.Function:
     """``x0eq(xg, u0, p) -> (x0, dx0/dxg, dx0/dp, residual_norm)``.
 
     ``alpha, eta1..3`` solve ``qdot = etaddot1..3 = 0`` with ``V, q, h`` from ``xg``,
-    ``etadot = 0`` and ``theta = alpha + gamma0`` (or ``xg[theta]`` when ``keep_theta``).
+    ``etadot = 0`` and ``theta = alpha + gamma0`` (or ``xg[theta]`` when ``keep_theta``);
+    ``steady(x, u0, p) -> x``: the timing elements' states at their steady state (``.ffad_timing``).
     """
     nx, nu, npar = model.nx, model.nu, model.np
     iz = [model.states.index(s) for s in _EQ_STATES]
@@ -159,7 +161,7 @@ def _equilibrium_function(model: OutputErrorModel, gamma0: float, keep_theta: bo
     ietad = [model.states.index(f"etadot{i}") for i in (1, 2, 3)]
     ires = [model.states.index(s) for s in ("q", "etadot1", "etadot2", "etadot3")]  # qdot, etaddot
 
-    def assemble(z, xg):
+    def assemble(z, xg, u0=None, p=None):
         parts = [xg[i] for i in range(nx)]
         for k, i in enumerate(iz):
             parts[i] = z[k]
@@ -167,13 +169,13 @@ def _equilibrium_function(model: OutputErrorModel, gamma0: float, keep_theta: bo
             parts[ith] = z[0] + gamma0
         for i in ietad:
             parts[i] = 0
-        return ca.vertcat(*parts)
+        return ca.vertcat(*parts) if steady is None else steady(ca.vertcat(*parts), u0, p)
 
     z = ca.SX.sym("z", len(iz))
     xg = ca.SX.sym("xg", nx)
     u0 = ca.SX.sym("u0", nu)
     p = ca.SX.sym("p", npar)
-    xs = assemble(z, xg)
+    xs = assemble(z, xg, u0, p)
     r = model.f(xs, u0, p)[ires]
     rfun = ca.Function("eq_res", [z, ca.vertcat(xg, u0, p)], [r])
     rf = ca.rootfinder("eq_x0", "newton", rfun, {"abstol": 1e-13, "max_iter": 30, "error_on_fail": False})
@@ -185,8 +187,10 @@ def _equilibrium_function(model: OutputErrorModel, gamma0: float, keep_theta: bo
     zguess = ca.vertcat(XG[iz[0]], ca.MX.zeros(len(iz) - 1))
     Z = rf(zguess, ca.vertcat(XG, U0, P))
     z_s = ca.MX.sym("z", len(iz))
-    asm = ca.Function("asm", [z_s, XG], [assemble(z_s, XG)])
-    X0 = asm(Z, XG)
+    if steady is None:
+        X0 = ca.Function("asm", [z_s, XG], [assemble(z_s, XG)])(Z, XG)
+    else:
+        X0 = ca.Function("asm", [z_s, XG, U0, P], [assemble(z_s, XG, U0, P)])(Z, XG, U0, P)
     return ca.Function("x0_equilibrium", [XG, U0, P],
                        [X0, ca.jacobian(X0, XG), ca.jacobian(X0, P), rcheck(Z, XG, U0, P)],
                        ["xg", "u0", "p"], ["x0", "dx0_dxg", "dx0_dp", "residual"])
@@ -240,7 +244,7 @@ def build_ffad_simulator(model: OutputErrorModel, dt: float, n: int, wrt: Sequen
                          n_extra: int = 0, substeps: int = 4, equilibrium: bool = True,
                          gamma0: float = 0.0, keep_theta: bool = False, jit: bool = False,
                          jit_flags: Sequence[str] = ("-O2", "-march=native"), notes: list | None = None,
-                         method: str = "auto") -> FFADSimulator:
+                         method: str = "auto", steady: ca.Function | None = None) -> FFADSimulator:
     """Whole-record simulator (:func:`~ffad_opt.identify.simulator.build_simulator`) with
     ``substeps`` RK4 steps per sample and the optional equilibrium initial state.
 
@@ -259,7 +263,7 @@ def build_ffad_simulator(model: OutputErrorModel, dt: float, n: int, wrt: Sequen
     idx = [model.index("params", w) for w in wrt]
     base = build_simulator(model, dt, n, wrt, n_extra, jit=jit, jit_flags=jit_flags,
                            substeps=int(substeps), method=method, notes=notes)
-    x0_fn = _equilibrium_function(model, gamma0, keep_theta) if equilibrium else None
+    x0_fn = _equilibrium_function(model, gamma0, keep_theta, steady) if equilibrium else None
     kw = {f.name: getattr(base, f.name) for f in fields(base) if f.init and f.name != "_buffers"}
     return FFADSimulator(**kw, x0_fn=x0_fn, wrt_idx=tuple(idx))
 
@@ -425,7 +429,10 @@ def identify_log(log, vehicle=None, free: Sequence[str] = ("CL_alpha", "Cm_alpha
     t_build = time.perf_counter()
     if vehicle is None:
         vehicle = load_vehicle("ffad")
-    valid = PARAMETER_NAMES + EXTRA_PARAMS
+    from ffad_opt.timing import timing_names
+    from ffad_opt.vehicle import SURFACES
+
+    valid = PARAMETER_NAMES + EXTRA_PARAMS + timing_names(SURFACES)
     free = tuple(free)
     if not free and not estimate_x0 and not output_bias:
         raise IdentificationError("nothing to estimate: no free parameters")
@@ -465,12 +472,27 @@ def identify_log(log, vehicle=None, free: Sequence[str] = ("CL_alpha", "Cm_alpha
     check_problem_size(len(data.t), len(data.outputs), len(free) + len(estimate_x0) + len(tuple(output_bias)))
     model = ffad_model(v_start, data.thrust_input, outputs=data.outputs)   # only the fitted outputs
     dt = float(data.t[1] - data.t[0])
-    nsub = default_substeps(v_start.params, dt) if substeps is None else int(substeps)
+    from ffad_opt.flightlog import surface_columns
+
+    from .ffad_timing import timing_setup, with_timing
+
+    tsetup = timing_setup(v_start, SURFACES, data.outputs, free, dt, surface_columns(log) == "commands",
+                          start, fixed, bounds)
+    model, steady = with_timing(model, tsetup)   # the model itself when every element is none
+    notes += list(tsetup.notes)
+    nsub = max(default_substeps(v_start.params, dt), tsetup.substeps(dt)) if substeps is None else int(substeps)
     x0 = np.array(data.trim.x, float)
+    if steady is not None:   # the elements' states at their steady state (trim x0 mode; a guess otherwise)
+        from ffad_opt.timing import steady_state
+        from ffad_opt.timing import Augmented
+
+        pvec = [({**extra}.get(n, model.defaults.get(n, 0.0))) for n in model.params]
+        x0 = steady_state(Augmented(model.f, model.g, steady, tsetup.plan), x0, data.U[0], pvec)
     sim = build_ffad_simulator(model, dt, len(data.t), free, len(estimate_x0), substeps=nsub,
                                equilibrium=(x0_mode == "equilibrium"), gamma0=gamma0_rad,
-                               keep_theta="theta" in estimate_x0, jit=jit, notes=notes)
-    bnds = {k: tuple(v) for k, v in (bounds or {}).items() if k in free}
+                               keep_theta="theta" in estimate_x0, jit=jit, notes=notes, steady=steady)
+    bnds = {**{k: tuple(v) for k, v in tsetup.bounds.items()},
+            **{k: tuple(v) for k, v in (bounds or {}).items() if k in free and k not in tsetup.bounds}}
     prob = setup(model, data.t, data.U, data.Z, free, x0=x0,
                  fixed={k: v for k, v in extra.items() if k not in free} or None,
                  estimate_x0=estimate_x0, output_bias=tuple(output_bias), outputs=data.outputs,

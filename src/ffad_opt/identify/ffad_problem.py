@@ -81,16 +81,18 @@ class FFADProblem:
 def check_problem_names(spec=None, free: Sequence[str] | None = None,
                         outputs: Sequence[str] | None = None) -> None:
     """Raise unless ``free``, ``outputs`` and the problem file's parameters are FFAD names."""
-    from ffad_opt.vehicle import PARAMETER_NAMES
+    from ffad_opt.timing import timing_names
+    from ffad_opt.vehicle import PARAMETER_NAMES, SURFACES
 
     from .ffad import EXTRA_PARAMS, OUTPUTS, check_names
 
+    valid = PARAMETER_NAMES + EXTRA_PARAMS + timing_names(SURFACES)
     if free is not None:
-        check_names(free, PARAMETER_NAMES + EXTRA_PARAMS)
+        check_names(free, valid)
     if outputs is not None:
         check_names(outputs, OUTPUTS, "output")
     if spec is not None:
-        check_names([p.name for p in spec.parameters], PARAMETER_NAMES + EXTRA_PARAMS)
+        check_names([p.name for p in spec.parameters], valid)
 
 
 def assemble_ffad_problem(channels, spec=None, *, explicit: bool = False,
@@ -149,7 +151,11 @@ def parameter_units(vehicle) -> dict[str, str]:
 
     from .ffad_noise import GUST_STATE, noise_units
 
+    from ffad_opt.timing import timing_names, unit_of
+    from ffad_opt.vehicle import SURFACES
+
     units = dict(vehicle.units.items())
+    units.update({n: unit_of(n) for n in timing_names(SURFACES)})
     units.update({f"x0_{n}": u for n, u in zip(STATE_NAMES, STATE_UNITS)})
     units.update({f"x0_{GUST_STATE}": "ft/s", **noise_units(STATE_NAMES + (GUST_STATE,))})
     units.update({f"bias_{n}": OUTPUT_UNITS[n][2] for n in OUTPUT_UNITS})
