@@ -283,16 +283,21 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
     if not free:
         raise IdentificationError("nothing to estimate: no free parameters")
     check_problem_names(None, free, outputs)
-    bad = [n for n in free if n not in PARAMETER_NAMES]
+    from ffad_opt.timing import timing_names
+    from ffad_opt.vehicle import SURFACES
+
+    common = PARAMETER_NAMES + timing_names(SURFACES)   # vehicle parameters and timing elements
+    bad = [n for n in free if n not in common]
     if bad:
-        raise IdentificationError(f"{', '.join(bad)}: only vehicle parameters are common to several logs")
-    check_names(list(start or {}) + list(fixed or {}) + list(bounds or {}), PARAMETER_NAMES)
+        raise IdentificationError(f"{', '.join(bad)}: only vehicle parameters and timing elements are common "
+                                  "to several logs")
+    check_names(list(start or {}) + list(fixed or {}) + list(bounds or {}), common)
     estimate_x0 = tuple(estimate_x0)
     check_names(estimate_x0, STATE_NAMES, "state")
     bad = [s for s in estimate_x0 if s not in ("V", "q", "h")]
     if bad:
         raise IdentificationError(f"initial state(s) {', '.join(bad)} come from the equilibrium; estimate only V, q, h")
-    vals = {**dict(fixed or {}), **dict(start or {})}
+    vals = {k: v for k, v in {**dict(fixed or {}), **dict(start or {})}.items() if k in PARAMETER_NAMES}
     v_start = vehicle.with_params(vals, note="identification start") if vals else vehicle
     names = _segment_names(logs)
     notes = []
@@ -323,6 +328,25 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
         else:
             sims[mkey] = ffad_model(v_start, "lbf")  # every log has its thrust (checked above)
     model = sims[mkey]
+    from ffad_opt.flightlog import surface_columns
+
+    from .ffad_timing import timing_setup, with_timing
+
+    kinds = {surface_columns(lg) for lg in logs}
+    if len(kinds) > 1:
+        raise IdentificationError("the logs disagree on their surface columns (some commands, some measured "
+                                  "deflections: '# surface_columns:'); give logs of one kind")
+    dt_min = min(float(d.t[1] - d.t[0]) for d in data)
+    tsetup = timing_setup(v_start, SURFACES, outputs or data[0].outputs, free, dt_min, kinds == {"commands"},
+                          start, fixed, bounds)
+    notes += list(tsetup.notes)
+    steady = None
+    if not tsetup.empty:
+        tkey = ("timing", mkey, tsetup.plan, tuple(sorted(tsetup.values.items())))
+        if tkey not in sims:
+            sims[tkey] = with_timing(model, tsetup)
+        model, steady = sims[tkey]
+        mkey = tkey
     x0_extra = {}
     if gust_state:
         from .ffad_noise import GUST_STATE
@@ -335,20 +359,22 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
     segments = []
     for d, nm in zip(data, names):
         dt = float(d.t[1] - d.t[0])
-        ns = default_substeps(v_start.params, dt) if substeps is None else int(substeps)
+        ns = max(default_substeps(v_start.params, dt), tsetup.substeps(dt)) if substeps is None else int(substeps)
         nsub = ns if nsub is None else max(nsub, ns)
         key = (mkey, round(dt, 12), len(d.t), ns, free, estimate_x0, compiled)
         if key not in sims:
             sims[key] = build_ffad_simulator(model, dt, len(d.t), free, len(estimate_x0), substeps=ns,
-                                             jit=compiled, notes=notes)
+                                             jit=compiled, notes=notes, steady=steady)
         sim = sims[key]
         segments.append(Segment(nm, d.t, d.U, d.Z, x0="estimate" if estimate_x0 else "fixed",
-                                x0_values={**dict(zip(STATE_NAMES, map(float, d.trim.x))), **x0_extra},
+                                x0_values={**dict(zip(STATE_NAMES, map(float, d.trim.x))), **x0_extra,
+                                           **{n: 0.0 for n in tsetup.plan.state_names}},   # from the equilibrium
                                 estimate_x0=estimate_x0, output_bias=tuple(output_bias), simulator=sim))
-    prob = build_segmented(model, segments, free, outputs=outputs, weights=weights,
-                           bounds={k: tuple(v) for k, v in (bounds or {}).items() if k in free} or None)
+    bnds = {**{k: tuple(v) for k, v in tsetup.bounds.items()},
+            **{k: tuple(v) for k, v in (bounds or {}).items() if k in free and k not in tsetup.bounds}}
+    prob = build_segmented(model, segments, free, outputs=outputs, weights=weights, bounds=bnds or None)
     build_s = time.perf_counter() - t0
-    st = {k: float(v_start.params[k]) for k in free}
+    st = {k: float(v_start.params[k] if k in v_start.params else tsetup.values[k]) for k in free}
     if method == "oem":
         res = estimate_problem(prob, st, max_iter=max_iter, tol=tol, optimizer=optimizer)
     else:
