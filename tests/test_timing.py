@@ -171,7 +171,8 @@ def test_identify_recovers_the_element(element, truth, other):
     ident = identify_log(lg, free=free, start={element: start} if start else None)
     r = ident.result
     assert r.converged
-    est, se = r.values[element], r.stderr[element]
+    k = list(r.names).index(element)
+    est, se = float(r.values[k]), float(r.stderr[k])
     assert abs(est - truth) < 3 * se, (est, se)
     assert se < 0.1 * truth   # and the log determines it well
 
