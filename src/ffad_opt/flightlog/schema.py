@@ -24,12 +24,16 @@ from ffad_opt.errors import FlightLogError
 
 __all__ = [
     "FlightLog",
+    "SURFACE_COLUMNS_KEY",
+    "SURFACE_COLUMN_KINDS",
+    "surface_columns",
     "CHANNEL_UNITS",
     "INPUT_CHANNELS",
     "OUTPUT_CHANNELS",
     "STRUCTURAL_CHANNELS",
     "CANONICAL_COLUMNS",
     "PLAUSIBLE_RANGE",
+    "plausible_range",
     "unit_slips",
     "ACCEPTED_UNITS",
     "EXCLUSIVE_CHANNELS",
@@ -176,7 +180,20 @@ PLAUSIBLE_RANGE = {
 """Channel -> (low, high) in the internal unit: a value outside is not a measurement of any
 aircraft this tool models (angles beyond +-360 deg, |q| over 5730 deg/s, |V| over 3000 ft/s,
 accelerations over 1000 g, altitude outside -2000..200000 ft) but a corrupt sample or a unit
-slip, refused by :class:`FlightLog` naming the channel and the sample."""
+slip, refused by :class:`FlightLog` naming the channel and the sample.  Vehicle-named channels
+(``delta_<surface>``, ``accel_<station>``) take the range of their kind: :func:`plausible_range`."""
+
+
+def plausible_range(name: str) -> tuple:
+    """(low, high) of channel ``name`` in the internal unit (:data:`PLAUSIBLE_RANGE`; a vehicle's
+    named surface ``delta_*`` as a surface angle, a named station ``accel_*`` as an acceleration)."""
+    if name in PLAUSIBLE_RANGE:
+        return PLAUSIBLE_RANGE[name]
+    if name.startswith("delta"):
+        return PLAUSIBLE_RANGE["delta1"]
+    if name.startswith("accel_"):
+        return (-1000 * G0_FPS2, 1000 * G0_FPS2)
+    return (-math.inf, math.inf)
 
 _CHANNEL_ORDER = INPUT_CHANNELS + OUTPUT_CHANNELS
 EXCLUSIVE_CHANNELS = (("thrust", "throttle"),)
@@ -350,7 +367,7 @@ class FlightLog:
                 i = int(bad[0])
                 raise FlightLogError(f"non-finite value {format_number(arr[i])} in {name} at sample {i + 1}")
         for name, arr in channels.items():
-            lo, hi = PLAUSIBLE_RANGE[name]
+            lo, hi = plausible_range(name)
             bad = np.flatnonzero((arr < lo) | (arr > hi))
             if bad.size:
                 i = int(bad[0])
@@ -472,6 +489,22 @@ def readonly_array(values: Any, name: str) -> np.ndarray:
 
 
 # --- reading ----------------------------------------------------------------------------------
+
+
+SURFACE_COLUMNS_KEY = "surface_columns"
+"""Metadata key saying what the surface columns ``delta1..4`` are: ``measured`` (deflections,
+the default when the line is absent) or ``commands`` (servo and input-delay elements then act,
+:mod:`ffad_opt.timing`)."""
+SURFACE_COLUMN_KINDS = ("measured", "commands")
+
+
+def surface_columns(log: "FlightLog") -> str:
+    """``"measured"`` or ``"commands"`` from the log's ``# surface_columns:`` line (absent: measured)."""
+    kind = log.metadata.get(SURFACE_COLUMNS_KEY, "measured").strip().lower()
+    if kind not in SURFACE_COLUMN_KINDS:
+        raise FlightLogError(f"{log.source or 'flight log'}: metadata '{SURFACE_COLUMNS_KEY}: {kind}' must be "
+                             f"{' or '.join(SURFACE_COLUMN_KINDS)}")
+    return kind
 
 
 # --- unit plausibility ----------------------------------------------------------------------
