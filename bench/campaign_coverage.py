@@ -62,7 +62,8 @@ def _setup(spec_kw):
     return _CACHE[key]
 
 
-def run_campaign(seed: int, spec_kw: dict, covariance: str, outputs=None, method: str = "oem") -> dict:
+def run_campaign(seed: int, spec_kw: dict, covariance: str, outputs=None, method: str = "oem",
+                 gust: str | None = None) -> dict:
     """One campaign through the envelope; a JSON-able summary."""
     from ffad_opt.campaign import CampaignSpec, simulate_campaign
     from ffad_opt.envelope import envelope
@@ -73,7 +74,8 @@ def run_campaign(seed: int, spec_kw: dict, covariance: str, outputs=None, method
     logs = [_flight_log(r) for r in simulate_campaign(spec, truth, sim)]
     t_sim = time.perf_counter() - t0
     env = envelope(logs, base, FREE, altitude_ft=spec.altitude_ft, covariance=covariance, jit="on", truth=truth,
-                   names=[f"{kt:g}kt" for kt in spec.speeds_kt], identify_options={"outputs": outputs, "method": method})
+                   names=[f"{kt:g}kt" for kt in spec.speeds_kt], identify_options={"outputs": outputs, "method": method,
+                                                                    **({"gust": gust} if gust else {})})
     d = env.as_dict()
     t = d["truth"]["eta1"]["speed_ktas"]
     steps = []
@@ -150,6 +152,8 @@ def main(argv=None) -> int:
                     help="comma-separated fitted outputs (default: every model output in the logs)")
     ap.add_argument("--method", choices=("auto", "oem", "fem"), default="auto",
                     help="identification method (auto: fem with turbulence, else oem; the envelope's rule)")
+    ap.add_argument("--gust", choices=("dryden", "random-walk"), default=None,
+                    help="gust state of the filter-error model (default: the library's, dryden)")
     ap.add_argument("--json", default=None, help="write every campaign's summary to this file")
     ap.add_argument("--time", action="store_true", help="also time one campaign (simulation + identification)")
     args = ap.parse_args(argv)
@@ -159,7 +163,8 @@ def main(argv=None) -> int:
     seeds = list(range(args.first_seed, args.first_seed + args.campaigns))
     print(f"{args.campaigns} campaigns, seeds {seeds[0]}..{seeds[-1]}; free {', '.join(FREE)}; turbulence sigma_w "
           f"{args.turbulence:g} ft/s; {args.covariance} covariance; 95 % delta-method intervals; outputs "
-          f"{', '.join(outputs) if outputs else 'all in the logs'}; method {method}")
+          f"{', '.join(outputs) if outputs else 'all in the logs'}; method {method}"
+          + (f"; gust {args.gust}" if args.gust else ""))
     if args.time:
         tm = time_one_campaign(spec_kw, seeds[0], method)
         for k, v in tm.items():
@@ -168,7 +173,7 @@ def main(argv=None) -> int:
     bar = StderrProgress("campaigns", unit="campaigns") if sys.stderr.isatty() else None
     t0 = time.perf_counter()
     with dask_client(workers=args.workers, scheduler=args.scheduler) as client:
-        res = map_tasks(run_campaign, seeds, client=client, progress=bar, shared=(spec_kw, args.covariance, outputs, method))
+        res = map_tasks(run_campaign, seeds, client=client, progress=bar, shared=(spec_kw, args.covariance, outputs, method, args.gust))
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - t0

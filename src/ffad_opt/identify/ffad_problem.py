@@ -142,16 +142,18 @@ def use_jit(jit: str, n_samples: int, n_theta: int) -> bool:
     return jit == "on" or (jit == "auto" and n_samples * max(1, n_theta) > JIT_AUTO_WORK)
 
 
-def parameter_units(vehicle) -> dict[str, str]:
+def parameter_units(vehicle, gust: str | None = None) -> dict[str, str]:
     """Unit of every estimable name: vehicle parameters, ``x0_<state>``, ``bias_<output>``,
-    process noise ``F<i><i>`` (filter error, :mod:`.ffad_noise`)."""
+    process noise ``F<i><i>`` (filter error, :mod:`.ffad_noise`; ``F12_12`` in the unit of the
+    ``gust`` form, default :data:`.ffad_noise.DEFAULT_GUST`)."""
     from ffad_opt.eom import STATE_NAMES, STATE_UNITS
 
-    from .ffad_noise import GUST_STATE, noise_units
+    from .ffad_noise import DEFAULT_GUST, DRYDEN_STATE, GUST_STATE, gust_state_name, noise_units
 
     units = dict(vehicle.units.items())
     units.update({f"x0_{n}": u for n, u in zip(STATE_NAMES, STATE_UNITS)})
-    units.update({f"x0_{GUST_STATE}": "ft/s", **noise_units(STATE_NAMES + (GUST_STATE,))})
+    units.update({f"x0_{GUST_STATE}": "ft/s", f"x0_{DRYDEN_STATE}": "ft/s^0.5",
+                  **noise_units(STATE_NAMES + (gust_state_name(gust or DEFAULT_GUST),))})
     units.update({f"bias_{n}": OUTPUT_UNITS[n][2] for n in OUTPUT_UNITS})
     return units
 
@@ -213,6 +215,10 @@ class FFADLogsIdentification:
     start: dict
     compiled: bool
     notes: tuple[str, ...] = ()
+    #: the gust-state form (:data:`.ffad_noise.GUST_MODELS`) or None (no gust state), and the
+    #: fixed scale length (ft) of a Dryden gust (None: L_w(h) of MIL-HDBK-1797)
+    gust: str | None = None
+    gust_scale_ft: float | None = None
 
 
 def _segment_names(logs) -> tuple[str, ...]:
@@ -234,7 +240,8 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
                        output_bias: Sequence[str] = (), substeps: int | None = None, max_iter: int = 50,
                        tol: float = 1e-4, optimizer: str = "gauss-newton", jit: str = "auto",
                        simulators: dict | None = None, method: str = "oem",
-                       method_options: dict | None = None, gust_state: bool | None = None) -> FFADLogsIdentification:
+                       method_options: dict | None = None, gust_state: bool | None = None,
+                       gust: str | None = None) -> FFADLogsIdentification:
     """Output-error estimate of the common vehicle parameters ``free`` from several FFAD logs
     (paths or :class:`~ffad_opt.flightlog.FlightLog` s), each flown at its own condition.
 
@@ -250,9 +257,13 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
     ``method_options`` table.  ``"fem"`` (filter error, for turbulent logs): common parameters,
     process noise ``F`` and ``R``, per log its equilibrium initial state (exact sensitivities)
     and its own steady-state gain.  ``gust_state`` (default: with ``"fem"``) adds the vertical
-    gust ``w_g`` as a random-walk state (:func:`.ffad_noise.ffad_gust_model`), its initial value
-    estimated per log (``x0_w_g[<log>]``) and its process noise ``F12_12`` free (unless
-    ``method_options`` give ``F`` entries); without it the ``F`` defaults are
+    gust as a state (:func:`.ffad_noise.ffad_gust_model`), its initial value estimated per log
+    (``x0_w_gn[<log>]``) and its process noise ``F12_12`` free (unless ``method_options`` give
+    ``F`` entries); ``gust`` (or ``method_options["gust"]``; default ``"dryden"``) its form:
+    ``"dryden"`` (first order, time constant ``L_w / V``, ``F12_12`` = sigma_w in ft/s; the
+    initial pitch attitude ``x0_theta[<log>]`` estimated too; ``method_options["gust_scale_ft"]``
+    fixes ``L_w``) or ``"random-walk"`` (``x0_w_g``, ``F12_12`` in ft/s^2/sqrt(Hz), the
+    model before issue 14).  Without a gust state the ``F`` defaults are
     :func:`.ffad_noise.default_ffad_noise` (``F22`` on alpha_dot, ``F44`` on q_dot).
     """
     import time
@@ -308,21 +319,31 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
         data.append(d)
     sims = {} if simulators is None else simulators
     gust_state = (method == "fem") if gust_state is None else bool(gust_state)
-    mkey = ("model", tuple(sorted(v_start.params.items())), gust_state)
+    method_options = dict(method_options or {})
+    gust_opt, scale_ft = method_options.pop("gust", None), method_options.pop("gust_scale_ft", None)
+    gust = (gust or gust_opt or "dryden") if gust_state else None
+    if gust_state:
+        from .ffad_noise import check_gust
+
+        check_gust(gust, scale_ft)
+    mkey = ("model", tuple(sorted(v_start.params.items())), gust_state, gust, scale_ft)
     if mkey not in sims:
         if gust_state:
             from .ffad_noise import ffad_gust_model
 
-            sims[mkey] = ffad_gust_model(v_start)
+            sims[mkey] = ffad_gust_model(v_start, gust=gust, scale_ft=scale_ft)
         else:
             sims[mkey] = ffad_model(v_start, "lbf")  # every log has its thrust (checked above)
     model = sims[mkey]
     x0_extra = {}
     if gust_state:
-        from .ffad_noise import GUST_STATE
+        from .ffad_noise import DRYDEN_X0, gust_state_name
 
-        estimate_x0 = estimate_x0 + (GUST_STATE,)
-        x0_extra = {GUST_STATE: 0.0}
+        gs = gust_state_name(gust)
+        estimate_x0 = estimate_x0 + (gs,) + (tuple(s for s in DRYDEN_X0 if s not in estimate_x0)
+                                             if gust == "dryden" else ())
+        x0_extra = {gs: 0.0}
+    keep_theta = "theta" in estimate_x0
     n_theta = len(free) + len(logs) * (len(estimate_x0) + len(tuple(output_bias)))
     compiled = use_jit(jit, sum(len(d.t) for d in data), n_theta)
     nsub = None
@@ -334,7 +355,7 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
         key = (mkey, round(dt, 12), len(d.t), ns, free, estimate_x0, compiled)
         if key not in sims:
             sims[key] = build_ffad_simulator(model, dt, len(d.t), free, len(estimate_x0), substeps=ns,
-                                             jit=compiled, notes=notes)
+                                             jit=compiled, notes=notes, keep_theta=keep_theta)
         sim = sims[key]
         segments.append(Segment(nm, d.t, d.U, d.Z, x0="estimate" if estimate_x0 else "fixed",
                                 x0_values={**dict(zip(STATE_NAMES, map(float, d.trim.x))), **x0_extra},
@@ -349,13 +370,14 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
         from .ffad_noise import default_ffad_noise
         from .methods import run_method
 
-        opts = dict(method_options or {})
+        opts = dict(method_options)
         if method == "fem" and not any(k.startswith("F") for k in opts):
-            from .ffad_noise import GUST_NOISE, GUST_NOISE_START
+            from .ffad_noise import GUST_NOISE, gust_noise_start
 
-            opts.update({GUST_NOISE: GUST_NOISE_START} if gust_state else default_ffad_noise(
+            opts.update({GUST_NOISE: gust_noise_start(gust)} if gust_state else default_ffad_noise(
                 model.states, prob.outputs, [d.Z for d in data], [float(d.t[1] - d.t[0]) for d in data]))
         if method == "fem" and "jit" not in opts:   # the filter recursion's own compile decision
             opts["jit"] = use_jit(jit, sum(len(d.t) for d in data), n_theta * FEM_JIT_WEIGHT)
         res = run_method(method, prob, st, opts, max_iter=max_iter, tol=tol, optimizer=optimizer)
-    return FFADLogsIdentification(res, tuple(data), names, int(nsub), build_s, prob, st, compiled, tuple(notes))
+    return FFADLogsIdentification(res, tuple(data), names, int(nsub), build_s, prob, st, compiled, tuple(notes),
+                                  gust, float(scale_ft) if scale_ft is not None else None)
