@@ -22,27 +22,36 @@ from ffad_opt.identify.ffad_problem import identify_ffad_logs
 FREE = ("C_Q1_alpha", "zeta1", "omega1")
 
 
-def _logs(tmp_path, duration_s, speeds=(36.0, 43.0), seed=3, turbulence=1.0):
+def _logs(tmp_path, duration_s, speeds=(36.0, 43.0), seed=3, turbulence=1.0, sidecars=False):
     spec = CampaignSpec(seed=seed, speeds_kt=speeds, duration_s=duration_s, turbulence_sigma_fps=turbulence)
     paths = []
     for kt, res in zip(spec.speeds_kt, simulate_campaign(spec)):
         p = tmp_path / f"c_{kt:g}kt.csv"
         res.write(p)
+        if sidecars:
+            p.with_suffix(".json").write_text(json.dumps(res.provenance(), default=float))
         paths.append(p)
     return spec, paths
 
 
-def test_segmented_fem_sensitivities_are_exact(tmp_path, ffad):
+@pytest.mark.parametrize("gust", ["dryden", "random-walk"])
+def test_segmented_fem_sensitivities_are_exact(tmp_path, ffad, gust):
+    """Both gust forms; the Dryden one's time constant L_w(h)/V and noise gain sqrt(2V/L_w) move
+    with the airspeed and altitude states, and its x0_theta enters the equilibrium."""
     from ffad_opt.identify.filter_segments import segmented_filter_problem
 
     _, paths = _logs(tmp_path, 2.0)
     ident = identify_ffad_logs([read_log(p) for p in paths], ffad.vehicle, free=FREE, method="fem",
-                               max_iter=1, jit="off", outputs=("airspeed", "alpha", "q", "az", "accel_wing_fwd"))
+                               max_iter=1, jit="off", outputs=("airspeed", "alpha", "q", "az", "accel_wing_fwd"),
+                               gust=gust)
+    assert ident.gust == gust
     prob = segmented_filter_problem(ident.problem, {"F12_12": 0.2})
     assert prob.names[:4] == FREE + ("F12_12",)
-    assert [n for n in prob.names if n.startswith("x0_w_g")] == ["x0_w_g[c_36kt]", "x0_w_g[c_43kt]"]
+    gs = "w_gn" if gust == "dryden" else "w_g"
+    assert [n for n in prob.names if n.startswith("x0_w_g")] == [f"x0_{gs}[c_36kt]", f"x0_{gs}[c_43kt]"]
+    assert ("x0_theta[c_36kt]" in prob.names) == (gust == "dryden")
     prob.reset(R=np.array([0.09, 1.2e-5, 2.7e-5, 0.5, 0.4]))
-    theta = prob.start_vector({"F12_12": 0.2, "x0_w_g": 0.3})
+    theta = prob.start_vector({"F12_12": 0.2, f"x0_{gs}": 0.3})
     Y, dY = prob.simulate_sens(theta)
     # each log has its own gain (own trim condition)
     K0, K1 = (g.K for g in prob.gains(theta))
@@ -80,7 +89,7 @@ def test_fem_from_several_turbulent_logs_recovers_the_truth(tmp_path, ffad):
 def test_cli_fem_on_several_ffad_logs(tmp_path, capfd):
     from ffad_opt.cli import main
 
-    _, paths = _logs(tmp_path, 2.0)
+    _, paths = _logs(tmp_path, 2.0, sidecars=True)
     rc = main(["identify", *map(str, paths), "--method", "fem", "--free", "C_Q1_alpha,zeta1", "--json",
                "--outputs", "airspeed,alpha,q,az,accel_wing_fwd"])
     out = capfd.readouterr().out
@@ -88,8 +97,17 @@ def test_cli_fem_on_several_ffad_logs(tmp_path, capfd):
     assert rc in (0, 3)
     assert d["method"] == "fem"
     units = {p["name"]: p["unit"] for p in d["parameters"]}
-    assert units["F12_12"] == "ft/s^2/sqrt(Hz)" and units["x0_w_g[c_36kt]"] == "ft/s"
-    assert d["process_noise"] == {"F12_12": {"state_equation": "w_g_dot", "unit": "ft/s^2/sqrt(Hz)"}}
+    # the Dryden gust (default): F12_12 is sigma_w
+    assert units["F12_12"] == "ft/s" and units["x0_w_gn[c_36kt]"] == "ft/s^0.5"
+    assert units["x0_theta[c_36kt]"] == "rad"
+    assert d["process_noise"] == {"F12_12": {"state_equation": "w_gn_dot", "unit": "ft/s"}}
+    assert d["gust"]["model"] == "dryden" and d["gust"]["sigma_w_fps"] > 0
+    seg = d["gust"]["segments"]["c_36kt"]
+    assert seg["scale_length_ft"] == 1750.0          # MIL-HDBK-1797 above 2000 ft
+    assert seg["time_constant_s"] == pytest.approx(1750.0 / 60.76, rel=0.01)   # 36 kt = 60.76 ft/s
+    assert set(d["adequacy"]) == {"adequate", "tests"}
+    assert [t["name"] for t in d["adequacy"]["tests"]] == [
+        "input_cross_correlation", "whiteness", "innovation_rms", "physical_estimates", "convergence"]
 
 
 def test_fem_warning_does_not_recommend_fem():

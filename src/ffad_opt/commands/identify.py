@@ -317,9 +317,56 @@ def _run_ffad_logs(args, spec, logs=None):
         fu = noise_units(states)
         info["process_noise"] = {noise_name(i): {"state_equation": f"{s_}_dot", "unit": fu[noise_name(i)]}
                                  for i, s_ in enumerate(states) if noise_name(i) in ident.result.names}
+        if ident.gust is not None:
+            info["gust"] = _gust_info(ident, d0)
+    from ffad_opt.identify.adequacy import adequacy
+
+    U = np.vstack([d.U for d in d0])
+    surf = [j for j, n in enumerate(ident.problem.model.inputs) if n.startswith("delta")]
+    verdict = adequacy(ident.result, U[:, surf], [ident.problem.model.inputs[j] for j in surf],
+                       _sidecar_noise(args.logs), reference=vehicle.params)
     return dict(result=ident.result, ms=None, t=np.concatenate([d.t for d in d0]), info=info,
-                notes=list(prob.notes) + list(ident.notes), units=OUTPUT_UNITS,
-                param_units=parameter_units(vehicle), title=f"FFAD ({vehicle.name}) from " + (f"{len(logs)} logs" if len(logs) > 1 else str(args.logs[0])))
+                notes=list(prob.notes) + list(ident.notes), units=OUTPUT_UNITS, adequacy=verdict,
+                param_units=parameter_units(vehicle, ident.gust), title=f"FFAD ({vehicle.name}) from " + (f"{len(logs)} logs" if len(logs) > 1 else str(args.logs[0])))
+
+
+def _gust_info(ident, data) -> dict:
+    """The gust model of a filter-error FFAD fit: its form, sigma_w (Dryden) and per log the
+    scale length and time constant at the log's reference condition."""
+    from ffad_opt.identify.ffad_noise import GUST_NOISE
+    from ffad_opt.turbulence import length_scale_w_ft
+
+    out = {"model": ident.gust}
+    if ident.gust == "dryden" and GUST_NOISE in ident.result.names:
+        p = ident.result[GUST_NOISE]
+        out.update({"sigma_w_fps": p.value, "sigma_w_fps_stderr": p.stderr,
+                    "scale_length": "fixed" if ident.gust_scale_ft else "mil-hdbk-1797 L_w(h)"})
+        out["segments"] = {}
+        for nm, d in zip(ident.segment_names, data):
+            L = ident.gust_scale_ft or length_scale_w_ft(max(d.altitude_ft, 0.0))
+            out["segments"][nm] = {"scale_length_ft": L, "time_constant_s": L / d.airspeed_fps}
+    return out
+
+
+def _sidecar_noise(paths) -> dict:
+    """Stated sensor noise (internal units) from the logs' JSON sidecars (same stem, ``.json``,
+    ``noise.std``): per channel the largest over the logs; {} without sidecars."""
+    import json
+    from pathlib import Path
+
+    from ffad_opt.identify.adequacy import stated_noise
+
+    out: dict = {}
+    for p in paths or ():
+        side = Path(p).with_suffix(".json")
+        try:
+            std = json.loads(side.read_text())["noise"]["std"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if isinstance(std, dict):
+            for k, v in stated_noise(std).items():
+                out[k] = max(out.get(k, 0.0), v)
+    return out
 
 
 def _read_ffad_log(args, path):
@@ -381,7 +428,13 @@ def _run_ffad(args, spec):
         # the initial state actually simulated (equilibrium mode: consistent with the estimates)
         "initial_state": dict(zip(res_all.result.x0.keys(), map(float, res_all.x0))),
     }
-    return dict(result=res_all.result, ms=res_all.multistart, t=d.t, info=info, notes=notes,
+    from ffad_opt.identify.adequacy import adequacy
+
+    names = res_all.problem.model.inputs
+    surf = [j for j, n in enumerate(names) if n.startswith("delta")]
+    verdict = adequacy(res_all.result, d.U[:, surf], [names[j] for j in surf], _sidecar_noise([args.log]),
+                       reference=vehicle.params)
+    return dict(result=res_all.result, ms=res_all.multistart, t=d.t, info=info, notes=notes, adequacy=verdict,
                 units=OUTPUT_UNITS, param_units=parameter_units(vehicle),
                 title=f"FFAD ({vehicle.name}) from {args.log}")
 

@@ -16,7 +16,7 @@ segments of the estimate, no lag across a segment boundary):
     pair statistics are compared with the chi-square point at ``1 - alpha / n_pairs``
     (Bonferroni: family level :data:`ALPHA`); the test statistic is the largest ratio
     ``Q / threshold`` over the pairs (passes at <= 1).  The advice follows the sign of the
-    dominant lag of the worst pair: correlation with *past* inputs (``l > 0``: the measured
+    dominant lag of the worst pair (its largest regression coefficient): correlation with *past* inputs (``l > 0``: the measured
     response comes later than the model's) points to a delay or lag the model lacks.
 ``whiteness``
     Ljung-Box ``Q(20)`` of each output (:mod:`.diagnostics`); statistic the number of outputs
@@ -111,9 +111,11 @@ def _segments(X: np.ndarray, lengths: Sequence[int]):
 
 def input_cross_correlation(E: np.ndarray, U: np.ndarray, lengths: Sequence[int] | None = None,
                             lags: int = CROSS_LAGS) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(Q, r, moving)``: the independence statistic ``Q[i, j] = N R^2`` of residual ``i`` on
+    """``(Q, b, moving)``: the independence statistic ``Q[i, j] = N R^2`` of residual ``i`` on
     input ``j`` at lags ``-lags..lags`` (module doc; NaN for an input that does not move), the
-    cross-correlations ``r[i, j, l + lags] = corr(e_i(k), u_j(k - l))`` and which inputs move."""
+    regression coefficients ``b[i, j, l + lags]`` of the standardised residual on the
+    standardised ``u_j(k - l)`` (the input's colour removed: their largest entry is at the lag
+    of the response the model misses) and which inputs move."""
     E = np.atleast_2d(np.asarray(E, float))
     U = np.atleast_2d(np.asarray(U, float))
     lengths = segment_lengths(len(E), lengths)
@@ -149,17 +151,16 @@ def input_cross_correlation(E: np.ndarray, U: np.ndarray, lengths: Sequence[int]
         fit = X @ coef
         with np.errstate(divide="ignore", invalid="ignore"):
             r2 = np.where(sd > 0, np.sum(fit * D, axis=0) / np.sum(D * D, axis=0), 0.0)
-            r[:, j, :] = np.where(sd[:, None] > 0, (D.T @ X) / (n * np.outer(sd, np.ones(nl))), 0.0)
+            r[:, j, :] = np.where(sd[:, None] > 0, coef.T / np.where(sd > 0, sd, 1.0)[:, None], 0.0)
         Q[:, j] = n * r2
     return Q, r, moving
 
 
 def stated_noise(noise_std: Mapping[str, float]) -> dict[str, float]:
     """A sidecar's ``noise.std`` (file columns with their units, ``alpha_deg``, ``q_degps``,
-    ``nz_g``, ...) as ``{channel: std}`` in internal units (:func:`ffad_opt.flightlog.parse_column`);
-    ``nz`` also as the model output ``az`` (ft/s^2, the sign does not matter for a std)."""
+    ``nz_g``, ...) as ``{channel: std}`` in internal units (:func:`ffad_opt.flightlog.parse_column`;
+    ``nz_g`` is the channel ``az`` in ft/s^2)."""
     from ffad_opt.flightlog import parse_column
-    from ffad_opt.units import G0_FPS2
 
     out = {}
     for col, v in dict(noise_std).items():
@@ -167,15 +168,13 @@ def stated_noise(noise_std: Mapping[str, float]) -> dict[str, float]:
             name, _, factor = parse_column(col)
         except Exception:   # a column this version does not know: not a stated noise it can use
             continue
-        out[name] = float(v) * float(factor)
-        if name == "nz":
-            out["az"] = float(v) * G0_FPS2
+        out[name] = abs(float(v) * float(factor))
     return out
 
 
 def _cross_test(result, U, input_names, lengths) -> AdequacyTest:
     E = np.asarray(result.residuals, float)
-    Q, r, moving = input_cross_correlation(E, U, lengths, CROSS_LAGS)
+    Q, r, moving = input_cross_correlation(E, U, lengths, CROSS_LAGS)   # r: regression coefficients
     n_pairs = int(np.sum(np.isfinite(Q)))
     dof = 2 * CROSS_LAGS + 1
     if n_pairs == 0:
@@ -187,8 +186,7 @@ def _cross_test(result, U, input_names, lengths) -> AdequacyTest:
     passed = worst <= 1.0
     lag = int(np.argmax(np.abs(r[i, j]))) - CROSS_LAGS
     detail = (f"worst {result.outputs[i]} vs {input_names[j]}: N R^2 {Q[i, j]:.1f} against {crit:.1f} "
-              f"(chi-square {dof} dof at 1 - {ALPHA:g}/{n_pairs}), largest |r| {abs(r[i, j, lag + CROSS_LAGS]):.3f} "
-              f"at lag {lag:+d} samples; {int(np.sum(ratio > 1.0))} of {n_pairs} pairs beyond")
+              f"(chi-square {dof} dof at 1 - {ALPHA:g}/{n_pairs}), largest coefficient at lag {lag:+d} samples; {int(np.sum(ratio > 1.0))} of {n_pairs} pairs beyond")
     advice = ""
     if not passed:
         if lag > 0:

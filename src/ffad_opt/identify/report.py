@@ -75,6 +75,8 @@ def report_json(report) -> dict:
         "initial_state": dict(r.x0),
         **report["info"],
     }
+    if report.get("adequacy") is not None:
+        d["adequacy"] = report["adequacy"].as_dict()
     ms = report["ms"]
     if ms is not None:
         d["multistart"] = {"starts": int(len(ms.costs)), "reached_best": int(ms.reached.sum()),
@@ -149,10 +151,13 @@ def print_report(report) -> None:
         print()
         print(f"  multistart: {int(ms.reached.sum())} of {len(ms.costs)} starts reached the best cost "
               f"({100 * ms.fraction:.0f} %)")
-    if r.warnings or report["notes"]:
+    adequacy_line = report["adequacy"].warning() if report.get("adequacy") is not None else None
+    if r.warnings or report["notes"] or adequacy_line:
         print()
     for wn in r.warnings:
         print(f"  warning: {wn}")
+    if adequacy_line:
+        print(f"  warning: {adequacy_line}")
     for nt in report["notes"]:
         print(f"  note: {nt}")
     if report.get("plots"):
