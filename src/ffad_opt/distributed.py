@@ -110,10 +110,18 @@ def dask_client(workers: int | None = None, scheduler: str | None = None, proces
     cluster = None
     failed = False
     try:
-        with sigint_held():   # the cluster's threads and worker processes never see Ctrl-C
+        # the cluster's threads and worker processes never see Ctrl-C; its logs at CRITICAL only
+        # (workers log lost heartbeats at ERROR when a Ctrl-C tears the cluster down; a task's
+        # error comes back through its future)
+        with sigint_held():
             cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=processes, dashboard_address=":0",
-                                   silence_logs=logging.ERROR)
+                                   silence_logs=logging.CRITICAL)
         client = Client(cluster, set_as_default=False)
+        from distributed.gc import disable_gc_diagnosis
+
+        # the scheduler's GC-pause logging runs in gc callbacks of this process: a Ctrl-C landing
+        # there is "ignored" and leaves it asserting in every later collection
+        disable_gc_diagnosis(force=True)
         try:
             yield client
         except BaseException:   # Ctrl-C or a task's error: the caller reports it, in one line
@@ -220,6 +228,29 @@ def sigint_held():
         signal.pthread_sigmask(signal.SIG_SETMASK, old)
 
 
+@contextmanager
+def interrupt_kept():
+    """A Ctrl-C never lost while tasks run on a cluster: ``KeyboardInterrupt`` raised inside a
+    garbage-collector callback or a finaliser (``distributed``'s GC diagnosis in the scheduler
+    runs in this process) is "ignored" by Python and printed as ``Exception ignored in ...``.
+    Inside the block such an interrupt is recorded instead of printed; ``interrupted()`` says
+    whether one came (the caller re-raises it at a safe point)."""
+    seen = []
+    previous = sys.unraisablehook
+
+    def hook(unraisable):
+        if isinstance(unraisable.exc_value, KeyboardInterrupt):
+            seen.append(True)
+        else:
+            previous(unraisable)
+
+    sys.unraisablehook = hook
+    try:
+        yield lambda: bool(seen)
+    finally:
+        sys.unraisablehook = previous
+
+
 def map_tasks(fn, items, client=None, progress=None, shared=None) -> list:
     """``[fn(item, *shared) for item in items]``, on ``client``'s cluster when given.
 
@@ -245,11 +276,16 @@ def map_tasks(fn, items, client=None, progress=None, shared=None) -> list:
     futures = [client.submit(fn, item, *sh, pure=False) for item in items]
     try:
         done = 0
-        for fut in as_completed(futures, loop=client.loop):
-            fut.result()                     # raises a task's exception here
-            done += 1
-            if progress is not None:
-                progress(done, total)
+        with interrupt_kept() as interrupted:
+            for fut in as_completed(futures, loop=client.loop):
+                if interrupted():
+                    raise KeyboardInterrupt
+                fut.result()                     # raises a task's exception here
+                done += 1
+                if progress is not None:
+                    progress(done, total)
+            if interrupted():
+                raise KeyboardInterrupt
         return client.gather(futures)
     except (FutureCancelledError, FuturesCancelledError) as exc:   # the cluster, not a task, failed
         why = getattr(exc, "reason", None) or " ".join(str(exc).split()[:12])
