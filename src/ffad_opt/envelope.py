@@ -42,6 +42,8 @@ __all__ = ["BRANCHES", "TestPoint", "StepPrediction", "EnvelopeResult", "envelop
 BRANCHES = {"eta1": "BFF", "eta2": "BT"}
 """Flutter branches predicted (genesis mode -> short name)."""
 DAMPING_FITS = ("linear", "quadratic")
+ALTITUDE_SPREAD_FT = 100.0
+"""Logs whose altitudes span more than this are noted: the predictions are at one altitude."""
 
 
 @dataclass(frozen=True)
@@ -235,11 +237,14 @@ def _classical(points: Sequence[TestPoint], altitude_ft: float) -> dict:
 
 
 def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 120.0), confidence: float = 0.95,
-                    kind: str = "corrected"):
+                    kind: str = "corrected", notes: list | None = None):
     """Flutter points of the identified vehicle (``vehicle`` with the first ``len(free)``
     estimates of ``result``, an identification result) at ``altitude_ft`` with delta-method
     intervals from its ``kind`` covariance (``corrected`` / ``cramer-rao``; nuisance quantities
-    marginalised): ``({genesis: point dict}, {free name: stderr})``."""
+    marginalised): ``({genesis: point dict}, {free name: stderr})``.  A suspect interval
+    (:func:`~ffad_opt.flutter.uncertainty.interval_checks`) gets ``interval_warnings`` in its point
+    dict; those warnings and the branches already unstable at the lower range limit are appended to
+    ``notes`` when given."""
     from ffad_opt.flutter.uncertainty import IdentifiedParameters, uncertain_boundary
 
     nf = len(free)
@@ -272,14 +277,18 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
             if other is not None and np.all(np.isfinite(other)):
                 g = np.array([iv.speed_ktas_sensitivity[n] for n in free])
                 d[okey] = float(np.sqrt(max(float(g @ other @ g), 0.0)))
+            if iv.warnings:
+                d["interval_warnings"] = list(iv.warnings)
             out[p.genesis_mode] = d
+    if notes is not None:
+        notes += [w for w in ub.warnings() if w not in notes] + [r.describe() for r in res.range_limits]
     return out, dict(zip(free, map(float, np.sqrt(np.clip(np.diag(C), 0, None)))))
 
 
 def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = None,
              speed_range_kt=(30.0, 120.0), confidence: float = 0.95, covariance: str = "corrected",
              jit: str = "auto", progress=None, names: Sequence[str] | None = None,
-             identify_options: dict | None = None, truth=None) -> EnvelopeResult:
+             identify_options: dict | None = None, truth=None, accept_unconverged: bool = False) -> EnvelopeResult:
     """Predictions from the first k of ``logs`` (paths or FlightLogs, flight order), k = 1..n.
 
     ``free``: vehicle parameters estimated (any Table 5 coefficient, modal frequency or
@@ -290,11 +299,13 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     :func:`~ffad_opt.identify.ffad_problem.identify_ffad_logs` (``max_iter``, ``tol``, ``outputs``...;
     the fitted outputs default to every model output present in all logs).
     ``truth``: the truth vehicle of simulated logs (default: from the logs' JSON sidecars).
+    An identification that does not converge is an :class:`InputError` (its estimates are the last
+    iterate) unless ``accept_unconverged``; then it is predicted from and noted in ``notes``.
     """
     from ffad_opt.flightlog import FlightLog, read_log
     from ffad_opt.flutter.inputs import parse_speed_range
     from ffad_opt.flutter.uncertainty import normal_quantile
-    from ffad_opt.identify.ffad_problem import identify_ffad_logs, parameter_units
+    from ffad_opt.identify.ffad_problem import UNCOMMON_NOTE, identify_ffad_logs, parameter_units
 
     t0 = time.perf_counter()
     normal_quantile(confidence)
@@ -329,13 +340,30 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
             progress(done, total)
 
     # each log alone: the classical test points (and the k = 1 joint estimate)
+    notes = []
+
+    def converged(r, what):
+        if r.converged:
+            return
+        if not accept_unconverged:
+            raise InputError(f"the identification from {what} did not converge ({r.message}): its estimates are "
+                             "the last iterate; raise --max-iter or give --accept-unconverged to predict from it anyway")
+        notes.append(f"warning: the identification from {what} did not converge ({r.message}); predicted from its "
+                     "last iterate because of --accept-unconverged")
+
     single = []
-    for lg in logs:
+    for lab, lg in zip(labels, logs):
         single.append(identify_ffad_logs([lg], vehicle, free=free, simulators=sims, **opts))
+        converged(single[-1].result, f"log {lab} alone")
         tick()
     conds = [_condition(lg) for lg in logs]
     if altitude_ft is None:
         altitude_ft = float(round(float(np.mean([c[1] for c in conds])), -1))
+        h_lo, h_hi = min(c[1] for c in conds), max(c[1] for c in conds)
+        if h_hi - h_lo > ALTITUDE_SPREAD_FT:
+            notes.append(f"the logs were flown at {h_lo:.0f}..{h_hi:.0f} ft: every prediction is at their mean "
+                         f"altitude {altitude_ft:g} ft (the flutter speed depends on altitude; give --altitude-ft "
+                         "for another)")
     from ffad_opt import atmosphere
 
     atmosphere.check_altitude(float(altitude_ft))
@@ -344,20 +372,24 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
         est = dict(zip(free, map(float, s.result.values[:len(free)])))
         tests.append(_test_point(lab, vehicle.with_params(est, note="identified (one log)"), V, h))
     steps = []
-    notes = []
     for k in range(1, n + 1):
         t1 = time.perf_counter()
         ident = single[0] if k == 1 else identify_ffad_logs(logs[:k], vehicle, free=free, simulators=sims, **opts)
         if k > 1:
             tick()
+            converged(ident.result, f"logs 1..{k}")
         r = ident.result
-        if not r.converged:
-            notes.append(f"k = {k}: identification not converged ({r.message})")
-        pts, sd = predict_flutter(vehicle, free, r, float(altitude_ft), speed_range_kt, confidence, covariance)
+        if k == n:
+            notes.extend(nt for nt in ident.notes if nt.startswith(UNCOMMON_NOTE))
+        step_notes: list = []
+        pts, sd = predict_flutter(vehicle, free, r, float(altitude_ft), speed_range_kt, confidence, covariance,
+                                  notes=step_notes)
+        notes += [f"k = {k}: {w}" for w in step_notes]
         steps.append(StepPrediction(k, labels[:k], dict(zip(free, map(float, r.values[:len(free)]))), sd,
                                     bool(r.converged), pts, _classical(tests[:k], float(altitude_ft)),
                                     tests[:k], time.perf_counter() - t1))
     _, dres = _boundary(vehicle, float(altitude_ft), speed_range_kt)
+    notes += [f"default model: {r.describe()}" for r in dres.range_limits]
     default = {}
     for p in dres.points:
         if p.genesis_mode in BRANCHES and p.genesis_mode not in default:

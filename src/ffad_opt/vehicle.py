@@ -5,7 +5,9 @@ reference, elevator, thrust_model, optional ``extends``) and a ``[parameters]`` 
 entries are ``NAME = { value = ..., unit = "...", source = "..." }``.  ``source`` cites the
 paper's table or equation, or says "assumed" and why.  A file that ``extends`` another
 inherits its parameters and may override some of them; it may also carry a free-form
-``[calibration]`` table (the record of how overridden values were fitted).
+``[calibration]`` table (the record of how overridden values were fitted) and a ``[timing]``
+table of servo, delay and sensor-filter elements (entries like ``[parameters]``; names, units
+and method in :mod:`ffad_opt.timing`; absent or 0 = none).
 
 The ``[vehicle]`` table may also declare the vehicle's layout (defaults: the FFAD's):
 ``modes = N`` (elastic modes, N >= 1), ``surfaces = ["delta1", ...]`` (named symmetric surface
@@ -88,6 +90,12 @@ def _is_positive_name(name: str) -> bool:
     return (name[:5] == "omega" and name[5:].isdigit()) or (name[:1] == "M" and name[1:].isdigit())
 
 
+def _is_damping_name(name: str) -> bool:
+    """Modal damping ratios zeta<i>: |zeta| < 1 (an elastic mode oscillates in vacuo; the flutter
+    branches are named from these in-vacuo roots, ffad_opt.flutter.tracking)."""
+    return name[:4] == "zeta" and name[4:].isdigit()
+
+
 def check_layout(n_modes, surfaces, stations, where: str = "vehicle") -> tuple[int, tuple, tuple]:
     """Validate a layout (modes >= 1, unique identifier names); one-line VehicleDataError."""
     if not isinstance(n_modes, int) or isinstance(n_modes, bool) or n_modes < 1:
@@ -148,6 +156,9 @@ class Vehicle:
     surfaces: tuple = SURFACES
     stations: tuple = STATIONS
     mode_names: tuple = ()   # names of the elastic modes (branch names of the flutter boundary)
+    #: timing elements (``[timing]``, :mod:`ffad_opt.timing`): name -> value, and its provenance
+    timing: Mapping[str, float] = field(default_factory=dict)
+    timing_sources: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
         where = self.path or self.name
@@ -173,6 +184,9 @@ class Vehicle:
                 raise VehicleDataError(f"{self.path or self.name}: parameters.{n} must be a finite number, got {v!r}")
             if _is_positive_name(n) and v <= 0:
                 raise VehicleDataError(f"{self.path or self.name}: parameters.{n} must be positive, got {v!r}")
+            if _is_damping_name(n) and not abs(v) < 1:
+                raise VehicleDataError(f"{self.path or self.name}: parameters.{n} = {v!r}: a modal damping ratio "
+                                       "must be between -1 and 1 (an oscillating mode)")
         for s in stations:
             y, half = self.params[f"accel_{s}_y_ft"], 0.5 * self.params["b_ft"]
             if abs(y) > half:
@@ -205,7 +219,10 @@ class Vehicle:
             if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
                 raise VehicleDataError(f"{note}: {k} must be a finite number, got {v!r}")
             if _is_positive_name(k) and v <= 0:
-                raise VehicleDataError(f"{note}: {k} must be positive, got {v!r}")
+                raise VehicleDataError(f"{note}: {k} must be positive, got {float(v)!r}")
+            if _is_damping_name(k) and not abs(v) < 1:
+                raise VehicleDataError(f"{note}: {k} = {float(v)!r}: a modal damping ratio must be between -1 and 1 "
+                                       "(an oscillating mode)")
         params = dict(self.params)
         params.update({k: float(v) for k, v in overrides.items()})
         sources = dict(self.sources)
@@ -263,7 +280,7 @@ def _raw(path: Path, depth: int = 0) -> dict:
     if depth > 4:
         raise VehicleDataError(f"{path}: 'extends' chain too deep")
     doc = _read_toml(path)
-    unknown_sections = set(doc) - {"vehicle", "parameters", "calibration"}
+    unknown_sections = set(doc) - {"vehicle", "parameters", "calibration", "timing"}
     if unknown_sections:
         raise VehicleDataError(f"{path}: unknown section(s) {', '.join(sorted(unknown_sections))}")
     head = doc.get("vehicle")
@@ -275,7 +292,8 @@ def _raw(path: Path, depth: int = 0) -> dict:
     params_in = doc.get("parameters", {})
     if not isinstance(params_in, dict):
         raise VehicleDataError(f"{path}: [parameters] must be a table")
-    base: dict = {"vehicle": {}, "values": {}, "units": {}, "sources": {}, "calibration": {}, "files": ()}
+    base: dict = {"vehicle": {}, "values": {}, "units": {}, "sources": {}, "calibration": {}, "files": (),
+                  "timing": {}}
     if "extends" in head:
         try:
             base_path = _resolve(head["extends"], path.parent)
@@ -288,10 +306,17 @@ def _raw(path: Path, depth: int = 0) -> dict:
     out = {"vehicle": {**base["vehicle"], **{k: v for k, v in head.items() if k != "extends"}},
            "values": dict(base["values"]), "units": dict(base["units"]), "sources": dict(base["sources"]),
            "calibration": {**base["calibration"], **doc.get("calibration", {})},
-           "files": (str(path),) + tuple(base["files"])}
+           "files": (str(path),) + tuple(base["files"]), "timing": dict(base["timing"])}
     layout = check_layout(out["vehicle"].get("modes", N_MODES), out["vehicle"].get("surfaces", list(SURFACES)),
                           out["vehicle"].get("stations", list(STATIONS)), str(path))
     valid = set(parameter_names(*layout))
+    timing_in = doc.get("timing", {})
+    if not isinstance(timing_in, dict):
+        raise VehicleDataError(f"{path}: [timing] must be a table")
+    for name, entry in timing_in.items():
+        if not isinstance(entry, dict) or "value" not in entry or "source" not in entry or set(entry) - _ENTRY_KEYS:
+            raise VehicleDataError(f"{path}: timing.{name}: expected {{ value = ..., unit = ..., source = ... }}")
+        out["timing"][name] = (entry["value"], entry["source"])
     for name, entry in params_in.items():
         where = f"{path}: parameters.{name}"
         if name not in valid:
@@ -316,6 +341,9 @@ def load_vehicle(name_or_path: str | Path = "ffad") -> Vehicle:
     path = _resolve(name_or_path)
     raw = _raw(path)
     head = raw["vehicle"]
+    from ffad_opt.timing import check_values
+
+    timing = check_values({k: v for k, (v, _) in raw["timing"].items()}, SURFACES, f"{path}: [timing]")
     for key in ("name", "elevator", "thrust_model"):
         if key not in head:
             raise VehicleDataError(f"{path}: missing vehicle.{key}")
@@ -329,4 +357,5 @@ def load_vehicle(name_or_path: str | Path = "ffad") -> Vehicle:
         thrust_model=str(head["thrust_model"]), params=params,
         units=MappingProxyType(raw["units"]), sources=MappingProxyType(raw["sources"]),
         calibration=MappingProxyType(raw["calibration"]), path=str(path), files=raw["files"],
+        timing=MappingProxyType(timing), timing_sources=MappingProxyType({k: s for k, (_, s) in raw["timing"].items()}),
     )

@@ -18,6 +18,9 @@ def add_arguments(p) -> None:
     p.add_argument("--speed-range-kt", metavar="LOW:HIGH", default=None,
                    help="true airspeed range searched for flutter, knots (default: 30:120)")
     p.add_argument("--max-iter", type=int, default=50, help="identification iterations (default 50)")
+    p.add_argument("--accept-unconverged", action="store_true",
+                   help="predict from identifications that did not converge in --max-iter (refused otherwise; "
+                        "each is then noted as a warning)")
     p.add_argument("--method", choices=("auto", "oem", "fem"), default="auto",
                    help="identification method: output error, filter error (process noise: the gust as a "
                         "state), or auto (default: fem when the logs' sidecars record turbulence, else oem)")
@@ -31,37 +34,34 @@ def run(args) -> int:
     import sys
     from pathlib import Path
 
-    from ffad_opt.commands._common import load, outputs, print_json
+    from ffad_opt.commands._common import load, outputs, parse_names, print_json
     from ffad_opt.distributed import StderrProgress
     from ffad_opt.envelope import envelope
     from ffad_opt.envelope_report import PLOT_STEM, format_envelope, plot_envelope
     from ffad_opt.errors import InputError
     from ffad_opt.flutter import parse_speed_range
-    from ffad_opt.output_files import file_identity
+    from ffad_opt.output_files import same_data
 
-    free = tuple(n.strip() for n in args.free.split(",") if n.strip())
-    if not free:
-        raise InputError("--free: give at least one parameter name")
+    free = parse_names(args.free, "--free")
     if args.max_iter < 1:
         raise InputError(f"--max-iter {args.max_iter}: must be at least 1")
     speed = parse_speed_range(args.speed_range_kt)
     plot_dir = Path(args.plot) if args.plot else None
     if plot_dir is not None and plot_dir.exists() and not plot_dir.is_dir():
         raise InputError(f"--plot {plot_dir}: exists and is not a directory")
-    seen = {}
-    for lg in args.logs:
+    for i, lg in enumerate(args.logs):
         p = Path(lg)
         if p.is_dir():
             raise InputError(f"{lg}: is a directory, not a flight log")
         if not p.is_file():
             raise InputError(f"{lg}: no such flight log")
-        key = file_identity(p)
-        if key in seen:
-            raise InputError(f"{lg}: the same flight log as {seen[key]} (given twice, it would count "
+        first = next((a for a in args.logs[:i] if same_data(a, lg)), None)
+        if first is not None:   # the same file (any spelling, symlink, hard link) or a copy
+            raise InputError(f"{lg}: the same flight log as {first} (given twice, it would count "
                              "its data twice and make the intervals too narrow)")
-        seen[key] = lg
     vehicle = load(args)
-    writes = outputs(args, *vehicle.files, *args.logs)
+    sidecars = [Path(lg).with_suffix(".json") for lg in args.logs]   # read for the truth and turbulence
+    writes = outputs(args, *vehicle.files, *args.logs, *sidecars)
     if plot_dir is not None:
         for ext in ("png", "svg"):
             writes.check(plot_dir / f"{PLOT_STEM}.{ext}", "--plot", make_dirs=True)
@@ -69,7 +69,8 @@ def run(args) -> int:
     try:
         env = envelope(args.logs, vehicle, free, altitude_ft=args.altitude_ft, confidence=args.confidence,
                        covariance=args.covariance, speed_range_kt=speed,
-                       identify_options={"max_iter": args.max_iter, "method": args.method}, progress=bar)
+                       identify_options={"max_iter": args.max_iter, "method": args.method}, progress=bar,
+                       accept_unconverged=args.accept_unconverged)
     finally:
         if bar is not None:
             bar.close()
@@ -78,7 +79,11 @@ def run(args) -> int:
         with writes.writing() as w:   # staged, then moved into place: no partial files on failure
             files = plot_envelope(env, plot_dir, writer=w)
     if args.json:
+        from ffad_opt.vehicle import load_vehicle
+        from ffad_opt.vehicle_record import vehicle_record
+
         d = env.as_dict()
+        d["vehicle_record"] = vehicle_record(load_vehicle(args.vehicle), args.vehicle)   # identified and predicted on
         if files:
             d["plots"] = [str(f) for f in files]
         print_json(d)

@@ -33,7 +33,8 @@ def add_arguments(parser) -> None:
                         help="also solve for another vehicle (e.g. ffad-as-printed) and report it beside")
     parser.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     parser.add_argument("--csv", metavar="FILE", default=None,
-                        help="write the flutter points and the restabilizations (column direction) as CSV")
+                        help="write the flutter points, the restabilizations and the branches unstable at the "
+                             "lower range limit (column direction) as CSV")
     parser.add_argument("--plot", metavar="DIR", default=None,
                         help="write V-g-f, root-locus and boundary plots (PNG and SVG) into DIR")
     parser.add_argument("--plot-altitude-ft", type=float, default=None, metavar="FT",
@@ -48,8 +49,14 @@ def add_arguments(parser) -> None:
                        help="which covariance of the ID file (default: corrected)")
     ident.add_argument("--confidence", type=float, default=0.95, metavar="P",
                        help="confidence level of the intervals (default: 0.95)")
-    ident.add_argument("--monte-carlo", type=int, default=0, metavar="N",
-                       help="also re-solve the boundary at N parameter draws and report sample quantiles")
+    ident.add_argument("--accept-unconverged", action="store_true",
+                       help="predict from an identification that did not converge (refused otherwise; the output "
+                            "then carries a warning)")
+    ident.add_argument("--monte-carlo", type=int, default=None, metavar="N",
+                       help="also re-solve the boundary at N parameter draws and report sample quantiles "
+                            "(N >= 10 / (1 - confidence): 200 at 95 %%)")
+    ident.add_argument("--accept-long-run", action="store_true",
+                       help="run a Monte Carlo estimated above 1 h or 2 GB (refused otherwise)")
     ident.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo draws (default: 0)")
     ident.add_argument("--workers", type=int, default=None, metavar="N",
                        help="Monte Carlo on a local Dask cluster of N worker processes (default: the CPUs; "
@@ -77,16 +84,25 @@ class _Progress:
             self.stream.flush()
 
 
-def _solve(vehicle_name, alts, speed, residualize, truncate, args, progress, ident=None):
+def _solve(vehicle_name, alts, speed, residualize, truncate, args, progress, ident=None, vehicle=None):
     from ffad_opt.eom import build_model
+    from ffad_opt.errors import FfadError, InputError
     from ffad_opt.flutter import FlutterSolver
     from ffad_opt.vehicle import load_vehicle
 
-    vehicle = load_vehicle(vehicle_name)
+    vehicle = vehicle if vehicle is not None else load_vehicle(vehicle_name)
     if ident is not None:
-        vehicle = vehicle.with_params(dict(zip(ident.names, ident.estimates)), note=f"identified ({ident.path})")
-    solver = FlutterSolver(build_model(vehicle), residualize, truncate, include_phugoid=args.include_phugoid)
-    result = solver.boundary(alts, speed, sweep_points=args.sweep_points, resweep=args.resweep, progress=progress)
+        vehicle = vehicle.with_params(dict(zip(ident.names, map(float, ident.estimates))),
+                                      note=f"--identified {ident.path}: estimate")
+    try:
+        solver = FlutterSolver(build_model(vehicle), residualize, truncate, include_phugoid=args.include_phugoid)
+        result = solver.boundary(alts, speed, sweep_points=args.sweep_points, resweep=args.resweep, progress=progress)
+    except FfadError as exc:
+        if ident is None:
+            raise
+        est = ", ".join(f"{n} = {v:.6g}" for n, v in zip(ident.names, ident.estimates))
+        raise InputError(f"--identified {ident.path}: the vehicle with its estimates ({est}) cannot be solved: "
+                         f"{exc}") from None
     return solver, result
 
 
@@ -101,7 +117,16 @@ def format_table(result) -> str:
             lines.append(f"{p.altitude_ft:>11g}  {p.branch:<13} {p.genesis_mode:<12} {p.speed_ktas:>9.3f} "
                          f"{p.speed_keas:>9.3f} {p.speed_fps:>9.3f} {p.frequency_radps:>8.3f} {p.frequency_hz:>7.3f}"
                          + _marks(p))
-    missing = [h for h in result.altitudes_ft if not any(p.altitude_ft == h for p in result.points)]
+    if result.range_limits:
+        lo = result.speed_range_kt[0]
+        lines.append(f"unstable at the lower range limit {lo:g} KTAS (flutter onset at or below it, outside the range; "
+                     "speed, frequency at the limit):")
+        for r in result.range_limits:
+            lines.append(f"{r.altitude_ft:>11g}  {r.branch:<13} {r.genesis_mode:<12} {r.speed_ktas:>9.3f} "
+                         f"{r.speed_keas:>9.3f} {r.speed_fps:>9.3f} {r.frequency_radps:>8.3f} {r.frequency_hz:>7.3f}  "
+                         f"{r.kind}" + _marks(r))
+    missing = [h for h in result.altitudes_ft
+               if not any(p.altitude_ft == h for p in result.points + result.range_limits)]
     if not result.points:
         lines.append(result.message())
     elif missing:
@@ -120,7 +145,8 @@ def format_table(result) -> str:
         for d in divs:
             lines.append(f"{d['altitude_ft']:>11g}  {'divergence':<26} {d['speed_ktas']:>9.3f} {d['speed_keas']:>9.3f} "
                          f"{d['speed_fps']:>9.3f}")
-    if any(p.beyond_static_divergence or p.trim_limits_exceeded for p in result.points + result.restabilizations):
+    if any(p.beyond_static_divergence or p.trim_limits_exceeded for p in result.points + result.restabilizations
+           + result.range_limits):
         lines.append("  [D] beyond static divergence, [T] trim limits exceeded: outside the model's valid range")
     for s in result.singularities:
         lines.append(f"note: at {s['altitude_ft']:g} ft, {s['speed_ktas']:.3f} KTAS ({s['speed_keas']:.3f} KEAS) the "
@@ -136,17 +162,20 @@ def _marks(p) -> str:
 
 
 def csv_text(result) -> str:
-    """The flutter points and restabilizations (column ``direction``), by altitude and speed."""
+    """The flutter points, restabilizations and branches unstable at the lower range limit (column
+    ``direction``: destabilizing, restabilizing, or the ``kind`` of the range-limit record, whose
+    speed is the lower limit), by altitude and speed."""
     import csv
     import io
 
     fh = io.StringIO()
     w = csv.writer(fh, lineterminator="\n")
     w.writerow(CSV_COLUMNS)
-    for p in sorted(result.points + result.restabilizations, key=lambda p: (p.altitude_ft, p.speed_fps)):
+    rows = result.points + result.restabilizations + result.range_limits
+    for p in sorted(rows, key=lambda p: (p.altitude_ft, p.speed_fps)):
         d = p.as_dict()
         d["trim_limits_exceeded"] = "; ".join(d["trim_limits_exceeded"])
-        w.writerow([repr(d[c]) if isinstance(d[c], float) else d[c] for c in CSV_COLUMNS])
+        w.writerow([repr(d[c]) if isinstance(d.get(c), float) else d.get(c, "") for c in CSV_COLUMNS])
     return fh.getvalue()
 
 
@@ -189,19 +218,32 @@ def run(args) -> int:
             for ext in ("png", "svg"):
                 writes.check(plot_dir / f"{stem}.{ext}", "--plot", make_dirs=True)
 
-    ident = None
+    ident = id_vehicle = id_check = None
     if args.identified is not None:
         from ffad_opt.flutter.uncertainty import read_identified
         from ffad_opt.vehicle import load_vehicle
+        from ffad_opt.vehicle_record import read_identified_vehicle
 
-        ident = read_identified(args.identified, load_vehicle(args.vehicle).name, args.covariance)
-    elif args.monte_carlo or args.workers is not None or args.scheduler is not None:
+        base = load_vehicle(args.vehicle)
+        ident = read_identified(args.identified, base.name, args.covariance,
+                                accept_unconverged=args.accept_unconverged)
+        # the vehicle identified: --vehicle checked against the ID file's record, its overrides applied
+        id_vehicle, id_check = read_identified_vehicle(args.identified, base, args.vehicle)
+    elif args.monte_carlo is not None or args.workers is not None or args.scheduler is not None:
         raise InputError("--monte-carlo / --workers / --scheduler need --identified ID.json")
+    elif args.accept_unconverged or args.accept_long_run:
+        raise InputError("--accept-unconverged / --accept-long-run apply to --identified ID.json only")
+    if args.identified is not None and args.monte_carlo is not None:
+        from ffad_opt.flutter.uncertainty import check_draws
+
+        check_draws(args.monte_carlo, args.confidence)   # before the boundary is solved
+    elif args.accept_long_run:
+        raise InputError("--accept-long-run applies to --monte-carlo N only")
 
     show = (not args.json) and len(alts) > 1 and hasattr(sys.stderr, "isatty") and sys.stderr.isatty()
     bar = _Progress(sys.stderr, "flutter-boundary") if show else None
     try:
-        solver, result = _solve(args.vehicle, alts, speed, residualize, truncate, args, bar, ident)
+        solver, result = _solve(args.vehicle, alts, speed, residualize, truncate, args, bar, ident, id_vehicle)
         other = None
         if args.compare:
             if bar is not None:
@@ -216,10 +258,15 @@ def run(args) -> int:
         from ffad_opt.flutter.uncertainty import identified_intervals
 
         mc_bar = StderrProgress("flutter-boundary --monte-carlo") if args.monte_carlo and sys.stderr.isatty() else None
+
+        def notify(line):
+            print(f"ffad-opt flutter-boundary: {line}", file=sys.stderr, flush=True)
+
         try:
             units = dict(solver.fm.model.vehicle.units)
             uncertain = identified_intervals(solver, result, ident, args.confidence, args.monte_carlo, args.seed,
-                                             args.workers, args.scheduler, mc_bar, units=units)
+                                             args.workers, args.scheduler, mc_bar, units=units,
+                                             accept_long_run=args.accept_long_run, notify=notify)
         finally:
             if mc_bar is not None:
                 mc_bar.close()
@@ -237,6 +284,8 @@ def run(args) -> int:
 
     if args.json:
         out = uncertain.as_dict() if uncertain is not None else result.as_dict()
+        if id_check is not None:
+            out["identified"]["vehicle_record"] = id_check
         if other is not None:
             out["compare"] = other.as_dict()
         if csv_path is not None:
@@ -248,14 +297,19 @@ def run(args) -> int:
         print(format_table(result))
         if uncertain is not None:
             from ffad_opt.flutter.uncertainty import format_intervals
+            from ffad_opt.vehicle_record import record_summary_line
 
             print(format_intervals(uncertain))
+            print(record_summary_line(id_check))
         if other is not None:
             print()
             print(format_table(other))
         if csv_path is not None:
+            extra = (f", {len(result.range_limits)} unstable at the lower range limit" if result.range_limits else "")
             print(f"wrote {csv_path} ({len(result.points)} flutter points, {len(result.restabilizations)} "
-                  "restabilizations)")
+                  f"restabilizations{extra})")
         if files:
             print(f"wrote {len(files)} plot files to {plot_dir}: {', '.join(f.name for f in files)}")
+    if id_check is not None and not id_check["verified"]:   # (after the run: an error stays one line)
+        print(f"ffad-opt flutter-boundary: warning: {id_check['warning']}", file=sys.stderr)
     return 0

@@ -86,16 +86,9 @@ def add_arguments(p) -> None:
 
 # ------------------------------------------------------------------------------------------
 def _names(text, option):
-    from ffad_opt.errors import InputError
+    from ffad_opt.commands._common import parse_names
 
-    if text is None:
-        return None
-    out = [t.strip() for t in text.split(",") if t.strip()]
-    if not out:
-        raise InputError(f"{option}: empty list")
-    if len(set(out)) != len(out):
-        raise InputError(f"{option}: duplicate names in {text!r}")
-    return tuple(out)
+    return parse_names(text, option)
 
 
 def _check_args(args):
@@ -137,6 +130,23 @@ def _check_args(args):
         raise InputError(f"--airspeed-fps must be positive, got {args.airspeed_fps}")
 
 
+def _check_distinct_logs(logs) -> None:
+    """FFAD logs are each a segment of their own: one given twice (another spelling, a symlink,
+    a hard link or a byte-identical copy) would be estimated as two independent records and its
+    standard errors come out too small by sqrt 2."""
+    import os
+
+    from ffad_opt.errors import InputError
+    from ffad_opt.output_files import same_data
+
+    for i, lg in enumerate(logs):
+        first = next((a for a in logs[:i] if same_data(a, lg)), None)
+        if first is not None:
+            what = "" if os.path.abspath(first) == os.path.abspath(lg) else f" (the same flight log as {first})"
+            raise InputError(f"{lg}: given twice{what}: its data would count twice and the standard errors come "
+                             "out too small by sqrt 2; give each log once")
+
+
 def _load_spec(args):
     from pathlib import Path
 
@@ -149,14 +159,17 @@ def _load_spec(args):
 
 
 def _outputs(args, spec):
-    """The writer of this run (inputs: the log, the problem file, the vehicle files) and the
-    --plot files, checked before the estimation starts."""
+    """The writer of this run (inputs, never overwritten: the logs, the problem file and every
+    record it names, the vehicle files) and the --plot / --residuals-out files, checked before
+    the estimation starts."""
     from pathlib import Path
 
     from ffad_opt.commands._common import outputs
     from ffad_opt.vehicle import load_vehicle
 
-    reads = [*args.logs, args.problem, spec.path if spec is not None else None, *load_vehicle(args.vehicle).files]
+    records = spec.record_paths() if spec is not None else ()
+    reads = [*args.logs, args.problem, spec.path if spec is not None else None, *records,
+             *load_vehicle(args.vehicle).files]
     writes = outputs(args, *reads)
     for name in PLOT_FILES if args.plot else ():
         writes.check(Path(args.plot) / name, "--plot", make_dirs=True)
@@ -223,6 +236,8 @@ def run(args) -> int:
     _check_args(args)
     spec = _load_spec(args)
     args.log = args.logs[0] if len(args.logs) == 1 else (", ".join(args.logs) or None)
+    if spec is None or spec.model == "ffad":   # problem-file records: problem_segments.load_segments
+        _check_distinct_logs(args.logs)
     writes = _outputs(args, spec)
     with _NativeStdoutToStderr(bool(args.json)):
         if spec is None or spec.model == "ffad":
@@ -242,6 +257,11 @@ def run(args) -> int:
     for wn in r.warnings:   # unstable-plant warnings also on stderr (issue 7)
         if wn.startswith(STDERR_PREFIXES):
             print(f"ffad-opt identify: warning: {wn}", file=sys.stderr)
+    from ffad_opt.identify.ffad_problem import UNCOMMON_NOTE
+
+    for nt in report.get("notes") or ():   # a column of the log left unused: also on stderr (issue 16)
+        if nt.startswith(UNCOMMON_NOTE) or "throttle_nd (no throttle-to-thrust map)" in nt:
+            print(f"ffad-opt identify: warning: {nt}", file=sys.stderr)
     if not r.converged:
         print(f"ffad-opt identify: not converged ({r.message}); the estimates printed are the last iterate "
               f"(exit status {NOT_CONVERGED_EXIT})", file=sys.stderr)
@@ -298,7 +318,8 @@ def _run_ffad_logs(args, spec, logs=None):
 
     d0 = ident.data
     info = {
-        "model": "ffad", "vehicle": vehicle.name, "log": list(args.logs),
+        "model": "ffad", "vehicle": vehicle.name, "vehicle_record": _vehicle_record(args, spec, prob),
+        "log": list(args.logs),
         "problem": str(spec.path) if spec is not None else None,
         "samples": int(sum(len(d.t) for d in d0)),
         "sample_rate_hz": float(1.0 / (d0[0].t[1] - d0[0].t[0])),
@@ -317,9 +338,69 @@ def _run_ffad_logs(args, spec, logs=None):
         fu = noise_units(states)
         info["process_noise"] = {noise_name(i): {"state_equation": f"{s_}_dot", "unit": fu[noise_name(i)]}
                                  for i, s_ in enumerate(states) if noise_name(i) in ident.result.names}
+        if ident.gust is not None:
+            info["gust"] = _gust_info(ident, d0)
+    from ffad_opt.identify.adequacy import adequacy
+
+    U = np.vstack([d.U for d in d0])
+    surf = [j for j, n in enumerate(ident.problem.model.inputs) if n.startswith("delta")]
+    verdict = adequacy(ident.result, U[:, surf], [ident.problem.model.inputs[j] for j in surf],
+                       _sidecar_noise(args.logs), reference=vehicle.params)
     return dict(result=ident.result, ms=None, t=np.concatenate([d.t for d in d0]), info=info,
-                notes=list(prob.notes) + list(ident.notes), units=OUTPUT_UNITS,
-                param_units=parameter_units(vehicle), title=f"FFAD ({vehicle.name}) from " + (f"{len(logs)} logs" if len(logs) > 1 else str(args.logs[0])))
+                notes=list(prob.notes) + list(ident.notes), units=OUTPUT_UNITS, adequacy=verdict,
+                param_units=parameter_units(vehicle, ident.gust), title=f"FFAD ({vehicle.name}) from " + (f"{len(logs)} logs" if len(logs) > 1 else str(args.logs[0])))
+
+
+def _gust_info(ident, data) -> dict:
+    """The gust model of a filter-error FFAD fit: its form, sigma_w (Dryden) and per log the
+    scale length and time constant at the log's reference condition."""
+    from ffad_opt.identify.ffad_noise import GUST_NOISE
+    from ffad_opt.turbulence import length_scale_w_ft
+
+    out = {"model": ident.gust}
+    if ident.gust == "dryden" and GUST_NOISE in ident.result.names:
+        p = ident.result[GUST_NOISE]
+        out.update({"sigma_w_fps": p.value, "sigma_w_fps_stderr": p.stderr,
+                    "scale_length": "fixed" if ident.gust_scale_ft else "mil-hdbk-1797 L_w(h)"})
+        out["segments"] = {}
+        for nm, d in zip(ident.segment_names, data):
+            L = ident.gust_scale_ft or length_scale_w_ft(max(d.altitude_ft, 0.0))
+            out["segments"][nm] = {"scale_length_ft": L, "time_constant_s": L / d.airspeed_fps}
+    return out
+
+
+def _sidecar_noise(paths) -> dict:
+    """Stated sensor noise (internal units) from the logs' JSON sidecars (same stem, ``.json``,
+    ``noise.std``): per channel the largest over the logs; {} without sidecars."""
+    import json
+    from pathlib import Path
+
+    from ffad_opt.identify.adequacy import stated_noise
+
+    out: dict = {}
+    for p in paths or ():
+        side = Path(p).with_suffix(".json")
+        try:
+            std = json.loads(side.read_text())["noise"]["std"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if isinstance(std, dict):
+            for k, v in stated_noise(std).items():
+                out[k] = max(out.get(k, 0.0), v)
+    return out
+
+
+def _vehicle_record(args, spec, prob) -> dict:
+    """The record of the vehicle identified (ffad_opt.vehicle_record): the --vehicle file as
+    loaded, then --set, then the fixed values of an explicit problem file (identify_log's order)."""
+    from ffad_opt.commands._common import parse_assignments
+    from ffad_opt.vehicle import load_vehicle
+    from ffad_opt.vehicle_record import vehicle_record
+
+    groups = [("--set", parse_assignments(args.set, "--set"))] if getattr(args, "set", None) else []
+    if prob.fixed:
+        groups.append((f"problem {spec.path}", prob.fixed))
+    return vehicle_record(load_vehicle(args.vehicle), args.vehicle, groups)
 
 
 def _read_ffad_log(args, path):
@@ -328,13 +409,42 @@ def _read_ffad_log(args, path):
     from ffad_opt.flightlog import read_log
     from ffad_opt.progress import Progress
 
-    with Progress("identify: reading") as progress:
-        log = read_log(path, progress=progress)
+    from ffad_opt.errors import FlightLogError
+
+    try:
+        with Progress("identify: reading") as progress:
+            log = read_log(path, progress=progress)
+    except FlightLogError:
+        _refuse_other_record(path)
+        raise
     if args.start_s is not None or args.end_s is not None:
         log = log.window(args.start_s, args.end_s)
     if args.decimate is not None and args.decimate > 1:
         log = log.decimate(args.decimate)
     return log
+
+
+def _refuse_other_record(path):
+    """InputError naming the problem file when ``path`` (not a CSV flight log) is a record of
+    the HFB-320 or FVSysID cases, which are read through their problem files."""
+    from pathlib import Path
+
+    from ffad_opt.errors import FfadError, InputError
+
+    p = Path(path)
+    if p.suffix.lower() == ".asc":
+        from ffad_opt.identify.hfb320 import read_asc
+
+        try:
+            rec = read_asc(p)
+        except (FfadError, OSError, ValueError):
+            return
+        raise InputError(f"{path}: this looks like an HFB-320 record ({rec.data.shape[1]} whitespace-separated "
+                         f"columns, {len(rec.t)} rows), not an FFAD CSV flight log; identify it with "
+                         "--problem problems/hfb320/oem.toml (or fem.toml)")
+    if p.suffix.lower() == ".mat":
+        raise InputError(f"{path}: a MATLAB .mat record, not an FFAD CSV flight log; the FVSysID cases read it "
+                         "through their problem file, e.g. --problem problems/fvsysid/attas-short-period.toml")
 
 
 def _run_ffad(args, spec):
@@ -367,6 +477,7 @@ def _run_ffad(args, spec):
     info = {
         "model": "ffad",
         "vehicle": vehicle.name,
+        "vehicle_record": _vehicle_record(args, spec, prob),
         "log": str(args.log),
         "problem": str(spec.path) if spec is not None else None,
         "samples": int(len(d.t)),
@@ -381,7 +492,13 @@ def _run_ffad(args, spec):
         # the initial state actually simulated (equilibrium mode: consistent with the estimates)
         "initial_state": dict(zip(res_all.result.x0.keys(), map(float, res_all.x0))),
     }
-    return dict(result=res_all.result, ms=res_all.multistart, t=d.t, info=info, notes=notes,
+    from ffad_opt.identify.adequacy import adequacy
+
+    names = res_all.problem.model.inputs
+    surf = [j for j, n in enumerate(names) if n.startswith("delta")]
+    verdict = adequacy(res_all.result, d.U[:, surf], [names[j] for j in surf], _sidecar_noise([args.log]),
+                       reference=vehicle.params)
+    return dict(result=res_all.result, ms=res_all.multistart, t=d.t, info=info, notes=notes, adequacy=verdict,
                 units=OUTPUT_UNITS, param_units=parameter_units(vehicle),
                 title=f"FFAD ({vehicle.name}) from {args.log}")
 

@@ -24,11 +24,17 @@ from ffad_opt.errors import FlightLogError
 
 __all__ = [
     "FlightLog",
+    "SURFACE_COLUMNS_KEY",
+    "SURFACE_COLUMN_KINDS",
+    "surface_columns",
     "CHANNEL_UNITS",
     "INPUT_CHANNELS",
     "OUTPUT_CHANNELS",
     "STRUCTURAL_CHANNELS",
     "CANONICAL_COLUMNS",
+    "PLAUSIBLE_RANGE",
+    "plausible_range",
+    "unit_slips",
     "ACCEPTED_UNITS",
     "EXCLUSIVE_CHANNELS",
     "METADATA_RE",
@@ -159,6 +165,36 @@ CANONICAL_COLUMNS = _FamilyMap(CANONICAL_COLUMNS, lambda k: f"{k}_deg", lambda k
 """Canonical channel -> the column :func:`write_log` writes for it (in this column order;
 vehicle-named surfaces and accelerometers after the canonical inputs and outputs)."""
 
+PLAUSIBLE_RANGE = {
+    **{f"delta{i}": (-2 * math.pi, 2 * math.pi) for i in range(1, 5)},
+    "thrust": (-1e5, 1e5),
+    "throttle": (-100.0, 100.0),
+    "airspeed": (-3000.0, 3000.0),
+    "alpha": (-2 * math.pi, 2 * math.pi),
+    "theta": (-4 * math.pi, 4 * math.pi),
+    "q": (-100.0, 100.0),
+    "az": (-1000 * G0_FPS2, 1000 * G0_FPS2),
+    "altitude": (-2000.0, 200000.0),
+    **{c: (-1000 * G0_FPS2, 1000 * G0_FPS2) for c in STRUCTURAL_CHANNELS},
+}
+"""Channel -> (low, high) in the internal unit: a value outside is not a measurement of any
+aircraft this tool models (angles beyond +-360 deg, |q| over 5730 deg/s, |V| over 3000 ft/s,
+accelerations over 1000 g, altitude outside -2000..200000 ft) but a corrupt sample or a unit
+slip, refused by :class:`FlightLog` naming the channel and the sample.  Vehicle-named channels
+(``delta_<surface>``, ``accel_<station>``) take the range of their kind: :func:`plausible_range`."""
+
+
+def plausible_range(name: str) -> tuple:
+    """(low, high) of channel ``name`` in the internal unit (:data:`PLAUSIBLE_RANGE`; a vehicle's
+    named surface ``delta_*`` as a surface angle, a named station ``accel_*`` as an acceleration)."""
+    if name in PLAUSIBLE_RANGE:
+        return PLAUSIBLE_RANGE[name]
+    if name.startswith("delta"):
+        return PLAUSIBLE_RANGE["delta1"]
+    if name.startswith("accel_"):
+        return (-1000 * G0_FPS2, 1000 * G0_FPS2)
+    return (-math.inf, math.inf)
+
 _CHANNEL_ORDER = INPUT_CHANNELS + OUTPUT_CHANNELS
 EXCLUSIVE_CHANNELS = (("thrust", "throttle"),)
 METADATA_RE = re.compile(r"#\s*([A-Za-z_][A-Za-z0-9_.\-]*)\s*:(.*)$")
@@ -168,6 +204,16 @@ _MAX_CELL_REPR = 40
 def _known_quantities() -> str:
     return ("time, delta1..delta4, thrust, throttle, airspeed, alpha, theta, q, nz, az, altitude, "
             + ", ".join(STRUCTURAL_CHANNELS))
+
+
+def _file_column(channel: str, unit: str | None) -> tuple[str, float]:
+    """The file column of ``channel`` in ``unit`` (default: its canonical column) and its factor."""
+    for quantity, (ch, units) in _QUANTITIES.items():
+        canonical = CANONICAL_COLUMNS[ch]
+        u = unit or (canonical[len(quantity) + 1:] if canonical.startswith(quantity + "_") else None)
+        if ch == channel and u in units:
+            return f"{quantity}_{u}", units[u]
+    return channel, 1.0
 
 
 def _suffixes(quantity: str) -> str:
@@ -320,6 +366,17 @@ class FlightLog:
             if bad.size:
                 i = int(bad[0])
                 raise FlightLogError(f"non-finite value {format_number(arr[i])} in {name} at sample {i + 1}")
+        for name, arr in channels.items():
+            lo, hi = plausible_range(name)
+            bad = np.flatnonzero((arr < lo) | (arr > hi))
+            if bad.size:
+                i = int(bad[0])
+                column, factor = _file_column(name, self.units_in_file.get(name))
+                raise FlightLogError(
+                    f"implausible value {arr[i] / factor:.6g} in {column} at {where(i)} "
+                    f"({bad.size} sample(s) outside {min(lo / factor, hi / factor):.6g}.."
+                    f"{max(lo / factor, hi / factor):.6g}): a corrupt "
+                    "sample or a wrong unit suffix")
         check_time(time_s, where)
         if not any(c in channels for c in OUTPUT_CHANNELS):
             raise FlightLogError(
@@ -432,3 +489,63 @@ def readonly_array(values: Any, name: str) -> np.ndarray:
 
 
 # --- reading ----------------------------------------------------------------------------------
+
+
+SURFACE_COLUMNS_KEY = "surface_columns"
+"""Metadata key saying what the surface columns ``delta1..4`` are: ``measured`` (deflections,
+the default when the line is absent) or ``commands`` (servo and input-delay elements then act,
+:mod:`ffad_opt.timing`)."""
+SURFACE_COLUMN_KINDS = ("measured", "commands")
+
+
+def surface_columns(log: "FlightLog") -> str:
+    """``"measured"`` or ``"commands"`` from the log's ``# surface_columns:`` line (absent: measured)."""
+    kind = log.metadata.get(SURFACE_COLUMNS_KEY, "measured").strip().lower()
+    if kind not in SURFACE_COLUMN_KINDS:
+        raise FlightLogError(f"{log.source or 'flight log'}: metadata '{SURFACE_COLUMNS_KEY}: {kind}' must be "
+                             f"{' or '.join(SURFACE_COLUMN_KINDS)}")
+    return kind
+
+
+# --- unit plausibility ----------------------------------------------------------------------
+ALPHA_MIN_RANGE_DEG = 0.3
+"""An alpha series spanning less than this while q spans more than :data:`Q_MOVING_DEGPS`."""
+Q_MOVING_DEGPS = 5.0
+"""The pitch-rate range (deg/s) that says the aircraft pitched, so alpha must have moved."""
+
+
+def unit_slips(log: "FlightLog", channels=None) -> list[str]:
+    """Messages for channels whose magnitudes contradict their unit suffix (of ``channels``,
+    default all), from the log alone:
+
+    * ``alpha``: a range under 0.3 deg while ``q`` spans more than 5 deg/s (a pitching
+      manoeuvre moves alpha by a fraction of the pitch-attitude change, i.e. degrees): radians
+      labelled ``_deg``; a median ``|alpha|`` over 40 deg labelled ``_rad``: degrees as radians;
+    * ``theta`` against ``q`` (``d theta/dt = q`` in wings-level flight): the least-squares
+      slope of ``d theta/dt`` on ``q`` near 1/57.3 or 57.3 (within a factor 2) instead of 1: one
+      of them has the wrong unit suffix (only when q spans more than 5 deg/s).
+    """
+    want = set(log.channels if channels is None else channels)
+    ch, units = log.channels, log.units_in_file
+    out = []
+    deg = 180.0 / math.pi
+    q_range = float(np.ptp(ch["q"])) * deg if "q" in ch else 0.0
+    if "alpha" in ch and "alpha" in want:
+        a = ch["alpha"]
+        a_range = float(np.ptp(a)) * deg
+        if units.get("alpha") == "deg" and a_range < ALPHA_MIN_RANGE_DEG and q_range > Q_MOVING_DEGPS:
+            out.append(f"alpha_deg spans only {a_range:.3g} deg while q spans {q_range:.3g} deg/s: the alpha "
+                       "column looks like radians labelled _deg (rename it alpha_rad)")
+        elif units.get("alpha") == "rad" and float(np.median(np.abs(a))) * deg > 40.0:
+            out.append(f"alpha_rad has a median of {float(np.median(np.abs(a))):.3g} rad "
+                       f"({float(np.median(np.abs(a))) * deg:.0f} deg): the alpha column looks like degrees "
+                       "labelled _rad (rename it alpha_deg)")
+    if "theta" in ch and "q" in ch and ({"theta", "q"} & want) and q_range > Q_MOVING_DEGPS and len(log) > 4:
+        dtheta = np.gradient(ch["theta"], log.time_s)
+        q = ch["q"] - np.mean(ch["q"])
+        k = float(np.dot(dtheta - np.mean(dtheta), q) / np.dot(q, q))
+        if any(0.5 * f < abs(k) < 2.0 * f for f in (1 / deg, deg)):
+            names = [_file_column(c, units.get(c))[0] for c in ("theta", "q")]
+            out.append(f"d(theta)/dt = {k:.3g} x q, not 1 x q: {names[0]} and {names[1]} disagree by a factor of "
+                       f"57.3 (deg/rad); one of them has the wrong unit suffix")
+    return out

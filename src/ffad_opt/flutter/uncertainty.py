@@ -19,13 +19,19 @@ columns of the covariance are dropped, which is exact for a Gaussian).
 
 Bad input is an :class:`~ffad_opt.errors.InputError` naming the file and the field: a file of
 another vehicle, a covariance that is not symmetric positive semi-definite, a free parameter the
-vehicle does not have.
+vehicle does not have; an identification that did not converge (unless accepted); covariance
+names that do not match the parameter list.  The limits of the intervals (minimum Monte Carlo
+draws, cost estimate, delta-interval checks) are :mod:`.interval_limits`.
+
+Size: ~510 lines, one concept (the boundary of an identified vehicle with its intervals): the ID
+file, the delta method, the Monte Carlo draws and the result share ``IdentifiedParameters`` and
+``PointInterval``; the interval limits and the sensitivities are in their own modules.
 """
 from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +42,9 @@ from ffad_opt.errors import InputError
 from ffad_opt.units import FPS_TO_KT
 from ffad_opt.vehicle import PARAMETER_NAMES
 
+from .interval_limits import (DRAWS_PER_TASK, MAX_HALF_WIDTH_FRACTION, MC_MAX_BYTES, MC_MAX_SECONDS,  # noqa: F401
+                              MIN_TAIL_DRAWS, UNSOLVED_WARNING, check_draws, format_estimate, interval_checks,
+                              min_draws, monte_carlo_estimate, normal_quantile, unsolved_warning)
 from .sensitivity import BoundarySensitivity, ResolveProblem, resolve_points
 
 __all__ = ["COVARIANCE_KINDS", "IdentifiedParameters", "PointInterval", "UncertainBoundary", "read_identified",
@@ -46,8 +55,9 @@ COVARIANCE_KINDS = {"corrected": "corrected", "cramer-rao": "cramer_rao"}
 """CLI name -> JSON key of the identify ``covariance`` field."""
 NUISANCE_PREFIXES = ("x0_", "bias_")
 NUISANCE_NAMES = ("thrust_offset",)
-DRAWS_PER_TASK = 25
-"""Monte Carlo draws per Dask task (fixed: the chunking never depends on the worker count)."""
+MAX_COVARIANCE_ENTRY = 1e100
+"""Largest covariance entry read (a number no estimate's variance reaches; beyond it the delta
+method's ``g^T C g`` and the eigen-factor overflow)."""
 
 
 # ---------------------------------------------------------------------------------- ID files
@@ -62,6 +72,7 @@ class IdentifiedParameters:
     covariance: np.ndarray
     kind: str                      # JSON key used: "corrected" or "cramer_rao"
     nuisance: tuple = ()           # names dropped (initial states, biases, thrust offset)
+    warnings: tuple = ()           # about the identification (e.g. accepted although not converged)
 
     @property
     def stderr(self) -> np.ndarray:
@@ -81,7 +92,7 @@ class IdentifiedParameters:
         return {"file": self.path, "vehicle": self.vehicle, "covariance": self.kind,
                 "parameters": [{"name": n, "estimate": float(v), "stderr": float(s), "unit": units.get(n, "-")}
                                for n, v, s in zip(self.names, self.estimates, self.stderr)],
-                "marginalised": list(self.nuisance)}
+                "marginalised": list(self.nuisance), "warnings": list(self.warnings)}
 
 
 def _is_nuisance(name: str, kind: str | None) -> bool:
@@ -93,6 +104,9 @@ def check_psd(C: np.ndarray, where: str) -> None:
     scale = float(np.abs(C).max()) if C.size else 0.0
     if not np.all(np.isfinite(C)):
         raise InputError(f"{where}: covariance has non-finite entries")
+    if scale > MAX_COVARIANCE_ENTRY:   # its quadratic forms and eigenvalues would overflow
+        raise InputError(f"{where}: covariance has an entry of {scale:.3g}, beyond any variance of vehicle "
+                         f"parameters (limit {MAX_COVARIANCE_ENTRY:g})")
     if np.abs(C - C.T).max(initial=0.0) > 1e-8 * max(scale, 1e-300):
         raise InputError(f"{where}: covariance is not symmetric")
     w = np.linalg.eigvalsh(0.5 * (C + C.T)) if C.size else np.zeros(0)
@@ -101,8 +115,58 @@ def check_psd(C: np.ndarray, where: str) -> None:
                          f"largest {w.max():.3g})")
 
 
-def read_identified(path, vehicle_name: str, kind: str = "corrected") -> IdentifiedParameters:
-    """Read an ``identify --json`` file for vehicle ``vehicle_name`` (see the module doc)."""
+def convergence_warnings(doc: dict, where: str, accept_unconverged: bool = False) -> tuple:
+    """The ID file's ``converged`` flag: ``false`` (``identify`` exit status 3, the estimates are the
+    last iterate) is refused unless ``accept_unconverged``, then it is a warning; a file that does
+    not record it gets a warning."""
+    conv = doc.get("converged")
+    if conv is None:
+        return (f"{where}: the file does not record whether the identification converged (no 'converged' "
+                "field, as identify --json writes): the prediction assumes it did",)
+    if conv is True:
+        return ()
+    why = doc.get("message") if isinstance(doc.get("message"), str) else "not converged"
+    if not accept_unconverged:
+        raise InputError(f"{where}: the identification did not converge ({why}; identify exit status 3): its "
+                         "estimates are the last iterate and its covariance is not that of an estimate; identify again (more "
+                         "--max-iter) or give --accept-unconverged to predict from it anyway")
+    return (f"{where}: the identification did not converge ({why}); predicted from its last iterate because of "
+            "--accept-unconverged: the estimates and intervals are not those of a converged estimate",)
+
+
+def check_covariance_names(names, params: list, C: np.ndarray, key: str, where: str) -> None:
+    """Cross-check ``covariance.names`` against the ``parameters`` list: every estimated vehicle
+    parameter must have a row, and where a parameter records its standard error (``stderr`` for
+    ``cramer_rao``, ``stderr_corrected`` for ``corrected``) the matrix diagonal of its name must
+    give it (to 1e-6 relative) - a permuted ``names`` list or an edited matrix is refused."""
+    col = "stderr" if key == "cramer_rao" else "stderr_corrected"
+    index = {n: i for i, n in enumerate(names)}
+    for p in params:
+        if not isinstance(p, dict) or not isinstance(p.get("name"), str):
+            continue
+        n = p["name"]
+        if n not in index:
+            if n in PARAMETER_NAMES and not _is_nuisance(n, p.get("kind")):
+                raise InputError(f"{where}: parameter {n!r} has an estimate in 'parameters' but no row in "
+                                 f"covariance.names ({', '.join(names)}): the file is inconsistent")
+            continue
+        sd = p.get(col)
+        if isinstance(sd, bool) or not isinstance(sd, (int, float)) or not math.isfinite(sd):
+            continue
+        got = math.sqrt(max(float(C[index[n], index[n]]), 0.0))
+        if abs(got - float(sd)) > 1e-6 * max(abs(float(sd)), got) + 1e-300:
+            raise InputError(f"{where}: covariance.{key} does not match covariance.names: the diagonal entry of "
+                             f"{n!r} gives a standard error {got:.6g}, 'parameters' records {col} {float(sd):.6g} "
+                             "(names permuted or the matrix edited?)")
+
+
+def read_identified(path, vehicle_name: str, kind: str = "corrected",
+                    accept_unconverged: bool = False) -> IdentifiedParameters:
+    """Read an ``identify --json`` file for vehicle ``vehicle_name`` (see the module doc).
+
+    An identification that did not converge is refused unless ``accept_unconverged``
+    (:func:`convergence_warnings`); the covariance is cross-checked against the parameter list
+    (:func:`check_covariance_names`) and reindexed by name."""
     where = f"--identified {path}"
     if kind not in COVARIANCE_KINDS:
         raise InputError(f"--covariance {kind!r}: choose {' or '.join(COVARIANCE_KINDS)}")
@@ -113,6 +177,8 @@ def read_identified(path, vehicle_name: str, kind: str = "corrected") -> Identif
         raise InputError(f"{where}: cannot read ({exc.strerror or exc})") from None
     except (json.JSONDecodeError, UnicodeDecodeError) as exc:
         raise InputError(f"{where}: not a JSON file ({exc})") from None
+    except RecursionError:   # nested too deeply for the decoder
+        raise InputError(f"{where}: not a JSON file (nested too deeply)") from None
     if not isinstance(doc, dict):
         raise InputError(f"{where}: expected the JSON object written by identify --json")
     model = doc.get("model")
@@ -148,7 +214,10 @@ def read_identified(path, vehicle_name: str, kind: str = "corrected") -> Identif
         if isinstance(p, dict) and isinstance(p.get("name"), str):
             est[p["name"]] = p.get("estimate")
             kinds[p["name"]] = p.get("kind")
-    return select_identified(names, est, C, vehicle_name, key, str(path), kinds, where)
+    check_covariance_names(names, params, C, key, where)
+    warns = convergence_warnings(doc, where, accept_unconverged)
+    ident = select_identified(names, est, C, vehicle_name, key, str(path), kinds, where)
+    return replace(ident, warnings=ident.warnings + warns)
 
 
 def select_identified(names, estimates, covariance, vehicle_name: str, kind: str, source: str = "",
@@ -201,15 +270,6 @@ def identified_from_result(result, vehicle_name: str, kind: str = "corrected",
 
 
 # ---------------------------------------------------------------------------------- intervals
-def normal_quantile(confidence: float) -> float:
-    """Two-sided normal quantile z with P(|N(0,1)| < z) = confidence."""
-    from statistics import NormalDist
-
-    if isinstance(confidence, bool) or not (isinstance(confidence, (int, float)) and 0.0 < confidence < 1.0):
-        raise InputError(f"--confidence {confidence!r}: must be between 0 and 1 (e.g. 0.95)")
-    return float(NormalDist().inv_cdf(0.5 + 0.5 * confidence))
-
-
 def delta_interval(value: float, grad, cov, z: float):
     """(lo, hi, stderr) of ``value +- z sqrt(grad^T cov grad)``."""
     g = np.asarray(grad, float)
@@ -229,13 +289,20 @@ class PointInterval:
     speed_ktas_sensitivity: dict
     frequency_radps_sensitivity: dict
     monte_carlo: dict | None = None
+    #: what is wrong with the delta-method interval (:func:`interval_checks`); empty if nothing
+    warnings: list = field(default_factory=list)
+
+    @property
+    def suspect(self) -> bool:
+        return bool(self.warnings)
 
     def as_dict(self) -> dict:
         d = {"speed_ktas_interval": self.speed_ktas_interval, "speed_keas_interval": self.speed_keas_interval,
              "frequency_radps_interval": self.frequency_radps_interval,
              "speed_ktas_stderr": self.speed_ktas_stderr, "frequency_radps_stderr": self.frequency_radps_stderr,
              "speed_ktas_sensitivity": self.speed_ktas_sensitivity,
-             "frequency_radps_sensitivity": self.frequency_radps_sensitivity}
+             "frequency_radps_sensitivity": self.frequency_radps_sensitivity,
+             "interval_suspect": self.suspect, "interval_warnings": list(self.warnings)}
         if self.monte_carlo is not None:
             d["speed_ktas_mc_interval"] = self.monte_carlo["speed_ktas_interval"]
             d["frequency_radps_mc_interval"] = self.monte_carlo["frequency_radps_interval"]
@@ -264,8 +331,9 @@ def monte_carlo_task(draws: range, prob: ResolveProblem, theta_hat, factor, seed
 def monte_carlo(prob: ResolveProblem, ident: IdentifiedParameters, n_draws: int, seed: int = 0, client=None,
                 progress=None, draws_per_task: int = DRAWS_PER_TASK):
     """(V (n_draws, points) ft/s, |omega| rad/s) at ``n_draws`` draws from the identified covariance."""
-    if not (isinstance(n_draws, int) and 2 <= n_draws <= 10_000_000):
-        raise InputError(f"--monte-carlo {n_draws!r}: number of draws must be at least 2")
+    if isinstance(n_draws, bool) or not (isinstance(n_draws, int) and 2 <= n_draws <= 10_000_000):
+        raise InputError(f"--monte-carlo {n_draws!r}: number of draws must be at least 2 (and at least "
+                         "min_draws(confidence) for quantiles that are printed)")
     out = map_tasks(monte_carlo_task, chunk_ranges(n_draws, draws_per_task), client=client, progress=progress,
                     shared=(prob, ident.estimates, ident.factor(), int(seed)))
     return np.concatenate([o[0] for o in out]), np.concatenate([o[1] for o in out])
@@ -274,28 +342,14 @@ def monte_carlo(prob: ResolveProblem, ident: IdentifiedParameters, n_draws: int,
 def _mc_summary(v_kt, w, confidence):
     ok = np.isfinite(v_kt) & np.isfinite(w)
     q = (0.5 - 0.5 * confidence, 0.5 + 0.5 * confidence)
-    if ok.sum() < 2:
+    if ok.sum() < min_draws(confidence):     # too few solved draws for these quantiles
         return {"speed_ktas_interval": None, "frequency_radps_interval": None, "draws": int(v_kt.size),
-                "solved": int(ok.sum())}
+                "solved": int(ok.sum()), "minimum_draws": min_draws(confidence)}
     return {"speed_ktas_interval": [float(x) for x in np.quantile(v_kt[ok], q)],
             "frequency_radps_interval": [float(x) for x in np.quantile(w[ok], q)],
             "speed_ktas_median": float(np.median(v_kt[ok])), "speed_ktas_std": float(np.std(v_kt[ok], ddof=1)),
             "frequency_radps_std": float(np.std(w[ok], ddof=1)),
-            "draws": int(v_kt.size), "solved": int(ok.sum())}
-
-
-#: share of unsolved Monte Carlo draws above which the quantiles get a warning
-UNSOLVED_WARNING = 0.01
-
-
-def unsolved_warning(draws: int, solved: int) -> str | None:
-    """One-line warning when more than :data:`UNSOLVED_WARNING` of the draws did not solve on the
-    point's branch (the quantiles then describe only the solved draws and may be too narrow)."""
-    if draws <= 0 or (draws - solved) <= UNSOLVED_WARNING * draws:
-        return None
-    return (f"{draws - solved} of {draws} Monte Carlo draws ({100.0 * (draws - solved) / draws:.1f} %) did not "
-            "solve on this branch (onset moved to another branch or out of the speed range): the sample "
-            "quantiles describe only the solved draws and may be too narrow")
+            "draws": int(v_kt.size), "solved": int(ok.sum()), "minimum_draws": min_draws(confidence)}
 
 
 # ---------------------------------------------------------------------------------- the result
@@ -310,10 +364,23 @@ class UncertainBoundary:
     monte_carlo: dict = field(default_factory=dict)  # {draws, seed, workers | scheduler, seconds}
     units: dict = field(default_factory=dict)
 
+    def warnings(self) -> list:
+        """The identification's warnings, then one per suspect interval (:func:`interval_checks`)."""
+        out = list(self.identified.warnings)
+        for p, iv in zip(self.result.points, self.intervals):
+            for w in iv.warnings:
+                out.append(f"at {p.altitude_ft:g} ft the {p.branch} flutter onset at {p.speed_ktas:.2f} KTAS: {w}")
+        out += [str(n) for n in self.monte_carlo.get("notes", ())]
+        return out
+
     def as_dict(self) -> dict:
         d = self.result.as_dict()
         for pd, iv in zip(d["points"], self.intervals):
             pd.update(iv.as_dict())
+        for rd in d.get("unstable_at_range_limits", []):
+            rd.update({"speed_ktas_interval": None, "interval_note": "no interval: the onset is at or below the "
+                       "lower range limit, outside the range searched (not solved)"})
+        d["warnings"] = list(d.get("warnings", [])) + self.warnings()
         d["identified"] = {**self.identified.as_dict(self.units), "confidence": self.confidence,
                            "interval_method": "delta method (exact implicit-function sensitivities)"}
         if self.monte_carlo:
@@ -336,11 +403,13 @@ def uncertain_boundary(solver, result, ident: IdentifiedParameters, confidence: 
         lo, hi, sv = delta_interval(pt.speed_ktas, gv, cov, z)
         wlo, whi, sw = delta_interval(pt.frequency_radps, s.dfrequency_radps, cov, z)
         r = math.sqrt(float(atmosphere.density_ratio(pt.altitude_ft)))
+        div = next((d for d in getattr(result, "divergence", []) if d["altitude_ft"] == pt.altitude_ft), None)
         intervals.append(PointInterval(
             speed_ktas_interval=[lo, hi], speed_keas_interval=[lo * r, hi * r],
             frequency_radps_interval=[wlo, whi], speed_ktas_stderr=sv, frequency_radps_stderr=sw,
             speed_ktas_sensitivity=dict(zip(ident.names, map(float, gv))),
-            frequency_radps_sensitivity=dict(zip(ident.names, map(float, s.dfrequency_radps)))))
+            frequency_radps_sensitivity=dict(zip(ident.names, map(float, s.dfrequency_radps))),
+            warnings=interval_checks(pt, (lo, hi), (wlo, whi), result.speed_range_kt, div, confidence)))
     mc = {}
     if n_draws and result.points:
         import time
@@ -350,32 +419,63 @@ def uncertain_boundary(solver, result, ident: IdentifiedParameters, confidence: 
         for k, iv in enumerate(intervals):
             iv.monte_carlo = _mc_summary(V[:, k] * FPS_TO_KT, W[:, k], confidence)
         mc = {"draws": int(n_draws), "seed": int(seed), "seconds": time.perf_counter() - t0,
+              "minimum_draws": min_draws(confidence),
               "method": "Newton re-solve of every point at each draw from the first-order prediction"}
     return UncertainBoundary(result=result, identified=ident, confidence=confidence, intervals=intervals,
                              monte_carlo=mc, units=dict(units or {}))
 
 
-def identified_intervals(solver, result, ident: IdentifiedParameters, confidence: float = 0.95, n_draws: int = 0,
-                         seed: int = 0, workers: int | None = None, scheduler: str | None = None, progress=None,
-                         units=None) -> UncertainBoundary:
-    """:func:`uncertain_boundary` with the Monte Carlo draws (``n_draws > 0``) on Dask: a local
-    cluster of ``workers`` processes (default: the CPUs; 0 = this process) or the cluster at
-    ``scheduler``.  What ``flutter-boundary --identified`` calls."""
+def identified_intervals(solver, result, ident: IdentifiedParameters, confidence: float = 0.95,
+                         n_draws: int | None = None, seed: int = 0, workers: int | None = None,
+                         scheduler: str | None = None, progress=None, units=None, accept_long_run: bool = False,
+                         notify=None) -> UncertainBoundary:
+    """:func:`uncertain_boundary` with the Monte Carlo draws (``n_draws``; None = none) on Dask: a
+    local cluster of ``workers`` processes (default: the CPUs; 0 = this process) or the cluster at
+    ``scheduler``.  What ``flutter-boundary --identified`` calls.
+
+    ``n_draws`` must be at least :func:`min_draws` (200 at 95 %).  A local cluster gets at most
+    the CPUs this process may use (more workers are clamped, with a note).  The run's time and
+    memory are estimated (:func:`monte_carlo_estimate`); above :data:`MC_MAX_SECONDS` or
+    :data:`MC_MAX_BYTES` it is refused unless ``accept_long_run``; ``notify(line)`` gets the
+    estimate when it is above a minute, and the clamp note."""
     from ffad_opt.distributed import check_workers, dask_client, default_workers
 
     normal_quantile(confidence)
     check_workers(workers)
-    if not n_draws:
+    if n_draws is None:
         if workers is not None or scheduler is not None:
             raise InputError("--workers / --scheduler run the Monte Carlo draws: give --monte-carlo N too")
         return uncertain_boundary(solver, result, ident, confidence, units=units)
-    if isinstance(n_draws, bool) or not isinstance(n_draws, int) or n_draws < 2:
-        raise InputError(f"--monte-carlo {n_draws!r}: number of draws must be at least 2")
+    check_draws(n_draws, confidence)
+    notes = []
+    cpus = default_workers()
+    if scheduler is None and workers is not None and workers > cpus:
+        notes.append(f"--workers {workers}: this machine lets this process use {cpus} CPU(s); the local cluster "
+                     f"runs {cpus} worker process(es) (more would only compete for them; the result does not "
+                     "depend on the worker count)")
+        workers = cpus
+    if result.points:
+        est = monte_carlo_estimate(n_draws, len(result.points), workers if workers is not None else cpus)
+        if not accept_long_run and (est["seconds"] > MC_MAX_SECONDS or est["memory_bytes"] > MC_MAX_BYTES):
+            raise InputError(f"{format_estimate(est)}, above the limit of {MC_MAX_SECONDS / 3600:g} h or "
+                             f"{MC_MAX_BYTES / 1024 ** 3:g} GB: use fewer draws (the quantiles' sampling error falls "
+                             "as 1/sqrt(N)) or give --accept-long-run")
+        if notify is not None and est["seconds"] > 60.0:
+            notify(format_estimate(est) + (" (a remote cluster: scaled by its workers)" if scheduler else ""))
+    else:
+        est = None
+    if notify is not None:
+        for n in notes:
+            notify(n)
     with dask_client(workers=workers, scheduler=scheduler) as client:
         ub = uncertain_boundary(solver, result, ident, confidence, n_draws, seed, client, progress, units)
     where = ({"scheduler": str(scheduler)} if scheduler is not None
-             else {"workers": int(workers if workers is not None else default_workers())})
+             else {"workers": int(workers if workers is not None else cpus)})
     ub.monte_carlo.update(where)
+    if est is not None and ub.monte_carlo:
+        ub.monte_carlo["estimate"] = {"seconds": est["seconds"], "memory_bytes": est["memory_bytes"]}
+    if notes:
+        ub.monte_carlo["notes"] = notes
     return ub
 
 
@@ -387,7 +487,9 @@ def format_intervals(ub: UncertainBoundary) -> str:
              + ", ".join(f"{n} = {v:.6g} +- {s:.3g}" for n, v, s in zip(ident.names, ident.estimates, ident.stderr))]
     if ident.nuisance:
         lines.append(f"marginalised (not vehicle parameters): {', '.join(ident.nuisance)}")
-    if not ub.intervals:
+    limits = getattr(ub.result, "range_limits", [])
+    if not ub.intervals and not limits:
+        lines += [f"warning: {w}" for w in ub.warnings()]
         return "\n".join(lines)
     mc = any(iv.monte_carlo is not None for iv in ub.intervals)
     head = (f"{'altitude_ft':>11}  {'branch':<13} {'KTAS':>8} {pct + ' KTAS (delta)':>22} {'rad/s':>8} "
@@ -404,15 +506,21 @@ def format_intervals(ub: UncertainBoundary) -> str:
             m = iv.monte_carlo or {}
             q = m.get("speed_ktas_interval")
             row += f" {(f'[{q[0]:.3f}, {q[1]:.3f}]' if q else 'n/a'):>22}"
-        lines.append(row)
-    sens = ub.intervals[0].speed_ktas_sensitivity
-    lines.append("speed sensitivities (kt per parameter unit) at the first point: "
-                 + ", ".join(f"d/d{n} {v:+.4g}" for n, v in sens.items()))
-    if ub.monte_carlo:
+        lines.append(row + ("  [!] see warning" if iv.suspect else ""))
+    for r in limits:
+        lines.append(f"{r.altitude_ft:>11g}  {r.branch:<13} {'<= ' + format(r.speed_ktas, '.3f'):>8} "
+                     f"no interval: {r.kind} {r.speed_ktas:g} KTAS (onset at or below it, not solved)")
+    if ub.intervals:
+        sens = ub.intervals[0].speed_ktas_sensitivity
+        lines.append("speed sensitivities (kt per parameter unit) at the first point: "
+                     + ", ".join(f"d/d{n} {v:+.4g}" for n, v in sens.items()))
+    if ub.monte_carlo.get("draws") and ub.intervals:
         solved = min((iv.monte_carlo or {}).get("solved", 0) for iv in ub.intervals)
-        lines.append(f"Monte Carlo: {ub.monte_carlo['draws']} draws (seed {ub.monte_carlo['seed']}), "
+        lines.append(f"Monte Carlo: {ub.monte_carlo['draws']} draws (seed {ub.monte_carlo['seed']}; "
+                     f"{pct} quantiles need at least {min_draws(ub.confidence)} solved), "
                      f"at least {solved} solved at every point")
         msg = unsolved_warning(int(ub.monte_carlo["draws"]), solved)
         if msg is not None:
             lines.append(f"warning: {msg}")
+    lines += [f"warning: {w}" for w in ub.warnings()]
     return "\n".join(lines)

@@ -81,16 +81,24 @@ class FFADProblem:
 def check_problem_names(spec=None, free: Sequence[str] | None = None,
                         outputs: Sequence[str] | None = None) -> None:
     """Raise unless ``free``, ``outputs`` and the problem file's parameters are FFAD names."""
-    from ffad_opt.vehicle import PARAMETER_NAMES
+    from ffad_opt.timing import timing_names
+    from ffad_opt.vehicle import PARAMETER_NAMES, SURFACES
+
+    from ffad_opt.errors import InputError
 
     from .ffad import EXTRA_PARAMS, OUTPUTS, check_names
 
+    for what, names in (("free parameter", free), ("output", outputs)):
+        twice = sorted({n for n in names or () if list(names).count(n) > 1})
+        if twice:
+            raise InputError(f"{what} {', '.join(twice)} given twice")
+    valid = PARAMETER_NAMES + EXTRA_PARAMS + timing_names(SURFACES)
     if free is not None:
-        check_names(free, PARAMETER_NAMES + EXTRA_PARAMS)
+        check_names(free, valid)
     if outputs is not None:
         check_names(outputs, OUTPUTS, "output")
     if spec is not None:
-        check_names([p.name for p in spec.parameters], PARAMETER_NAMES + EXTRA_PARAMS)
+        check_names([p.name for p in spec.parameters], valid)
 
 
 def assemble_ffad_problem(channels, spec=None, *, explicit: bool = False,
@@ -142,16 +150,22 @@ def use_jit(jit: str, n_samples: int, n_theta: int) -> bool:
     return jit == "on" or (jit == "auto" and n_samples * max(1, n_theta) > JIT_AUTO_WORK)
 
 
-def parameter_units(vehicle) -> dict[str, str]:
+def parameter_units(vehicle, gust: str | None = None) -> dict[str, str]:
     """Unit of every estimable name: vehicle parameters, ``x0_<state>``, ``bias_<output>``,
-    process noise ``F<i><i>`` (filter error, :mod:`.ffad_noise`)."""
+    process noise ``F<i><i>`` (filter error, :mod:`.ffad_noise`; ``F12_12`` in the unit of the
+    ``gust`` form, default :data:`.ffad_noise.DEFAULT_GUST`)."""
     from ffad_opt.eom import STATE_NAMES, STATE_UNITS
 
-    from .ffad_noise import GUST_STATE, noise_units
+    from .ffad_noise import DEFAULT_GUST, DRYDEN_STATE, GUST_STATE, gust_state_name, noise_units
+
+    from ffad_opt.timing import timing_names, unit_of
+    from ffad_opt.vehicle import SURFACES
 
     units = dict(vehicle.units.items())
+    units.update({n: unit_of(n) for n in timing_names(SURFACES)})
     units.update({f"x0_{n}": u for n, u in zip(STATE_NAMES, STATE_UNITS)})
-    units.update({f"x0_{GUST_STATE}": "ft/s", **noise_units(STATE_NAMES + (GUST_STATE,))})
+    units.update({f"x0_{GUST_STATE}": "ft/s", f"x0_{DRYDEN_STATE}": "ft/s^0.5",
+                  **noise_units(STATE_NAMES + (gust_state_name(gust or DEFAULT_GUST),))})
     units.update({f"bias_{n}": OUTPUT_UNITS[n][2] for n in OUTPUT_UNITS})
     return units
 
@@ -182,6 +196,7 @@ def identify_ffad(log, vehicle, spec=None, *, explicit: bool = False,
     log = log if isinstance(log, FlightLog) else read_log(log)
     prob = assemble_ffad_problem(log.channels, spec, explicit=explicit, free=free, outputs=outputs,
                                  estimate_x0=estimate_x0, output_bias=output_bias)
+    check_units([log], [log.source.name if log.source is not None else "the log"], prob.outputs)
     compiled = use_jit(jit, len(log), prob.n_theta)
     res = identify_log(
         log, vehicle, prob.free, start=prob.start, fixed=prob.fixed, bounds=prob.bounds,
@@ -213,6 +228,10 @@ class FFADLogsIdentification:
     start: dict
     compiled: bool
     notes: tuple[str, ...] = ()
+    #: the gust-state form (:data:`.ffad_noise.GUST_MODELS`) or None (no gust state), and the
+    #: fixed scale length (ft) of a Dryden gust (None: L_w(h) of MIL-HDBK-1797)
+    gust: str | None = None
+    gust_scale_ft: float | None = None
 
 
 def _segment_names(logs) -> tuple[str, ...]:
@@ -228,13 +247,60 @@ def _segment_names(logs) -> tuple[str, ...]:
     return tuple(names)
 
 
+def check_units(logs, names, outputs) -> None:
+    """InputError when a fitted output's magnitudes contradict its unit suffix
+    (:func:`ffad_opt.flightlog.schema.unit_slips`): a fit to it would only report "poor fit"."""
+    from ffad_opt.errors import InputError
+    from ffad_opt.flightlog.schema import unit_slips
+
+    for lg, nm in zip(logs, names):
+        slips = unit_slips(lg, outputs)
+        if slips:
+            raise InputError(f"{lg.source if lg.source is not None else nm}: {slips[0]}")
+
+
+UNCOMMON_NOTE = "not in every log, not fitted"
+
+
+def uncommon_channel_notes(logs, names, outputs) -> list[str]:
+    """One note per set of output channels that some logs have and others lack (so they are
+    not fitted): which channels, in which logs, missing from which."""
+    from .ffad import OUTPUTS
+
+    groups: dict[tuple, list[str]] = {}
+    for o in OUTPUTS:
+        have = tuple(nm for lg, nm in zip(logs, names) if o in lg.channels)
+        if o not in outputs and have and len(have) < len(logs):
+            groups.setdefault(have, []).append(o)
+    out = []
+    for have, chans in groups.items():
+        lack = [nm for nm in names if nm not in have]
+        out.append(f"{UNCOMMON_NOTE}: {', '.join(chans)} (in {', '.join(have)}; dropped because "
+                   f"{', '.join(lack)} {'lacks' if len(lack) == 1 else 'lack'} {'it' if len(chans) == 1 else 'them'})")
+    return out
+
+
+def calm_fem_message(logs, exc) -> str:
+    """The message of a filter-error run whose Riccati equation failed: on a log without (or
+    with little) turbulence the gust process noise is not identifiable (it goes to zero, and
+    with it the stabilizing filter gain), so the answer is output error."""
+    calm = [str(lg.source.name if lg.source is not None else f"log {i + 1}") for i, lg in enumerate(logs)
+            if lg.source is not None and "turbulence" not in lg.metadata and "generator" in lg.metadata]
+    which = (f"{', '.join(calm)} record{'' if len(calm) > 1 else 's'} no turbulence (no '# turbulence:' line), so "
+             if calm else "")
+    return (f"--method fem: {which}the gust process noise F12_12 is not identifiable from "
+            f"{'these logs' if len(logs) > 1 else 'this log'} (the filter Riccati equation failed: {exc}); "
+            "use --method oem for a calm log")
+
+
 def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[str] | None = None,
                        weights: dict | None = None, bounds: dict | None = None, start: dict | None = None,
                        fixed: dict | None = None, estimate_x0: Sequence[str] = ("V", "h"),
                        output_bias: Sequence[str] = (), substeps: int | None = None, max_iter: int = 50,
                        tol: float = 1e-4, optimizer: str = "gauss-newton", jit: str = "auto",
                        simulators: dict | None = None, method: str = "oem",
-                       method_options: dict | None = None, gust_state: bool | None = None) -> FFADLogsIdentification:
+                       method_options: dict | None = None, gust_state: bool | None = None,
+                       gust: str | None = None) -> FFADLogsIdentification:
     """Output-error estimate of the common vehicle parameters ``free`` from several FFAD logs
     (paths or :class:`~ffad_opt.flightlog.FlightLog` s), each flown at its own condition.
 
@@ -250,9 +316,13 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
     ``method_options`` table.  ``"fem"`` (filter error, for turbulent logs): common parameters,
     process noise ``F`` and ``R``, per log its equilibrium initial state (exact sensitivities)
     and its own steady-state gain.  ``gust_state`` (default: with ``"fem"``) adds the vertical
-    gust ``w_g`` as a random-walk state (:func:`.ffad_noise.ffad_gust_model`), its initial value
-    estimated per log (``x0_w_g[<log>]``) and its process noise ``F12_12`` free (unless
-    ``method_options`` give ``F`` entries); without it the ``F`` defaults are
+    gust as a state (:func:`.ffad_noise.ffad_gust_model`), its initial value estimated per log
+    (``x0_w_gn[<log>]``) and its process noise ``F12_12`` free (unless ``method_options`` give
+    ``F`` entries); ``gust`` (or ``method_options["gust"]``; default ``"dryden"``) its form:
+    ``"dryden"`` (first order, time constant ``L_w / V``, ``F12_12`` = sigma_w in ft/s; the
+    initial pitch attitude ``x0_theta[<log>]`` estimated too; ``method_options["gust_scale_ft"]``
+    fixes ``L_w``) or ``"random-walk"`` (``x0_w_g``, ``F12_12`` in ft/s^2/sqrt(Hz), the
+    model before issue 14).  Without a gust state the ``F`` defaults are
     :func:`.ffad_noise.default_ffad_noise` (``F22`` on alpha_dot, ``F44`` on q_dot).
     """
     import time
@@ -277,24 +347,28 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
     if not free:
         raise IdentificationError("nothing to estimate: no free parameters")
     check_problem_names(None, free, outputs)
-    bad = [n for n in free if n not in PARAMETER_NAMES]
+    from ffad_opt.timing import timing_names
+    from ffad_opt.vehicle import SURFACES
+
+    common = PARAMETER_NAMES + timing_names(SURFACES)   # vehicle parameters and timing elements
+    bad = [n for n in free if n not in common]
     if bad:
-        raise IdentificationError(f"{', '.join(bad)}: only vehicle parameters are common to several logs")
-    check_names(list(start or {}) + list(fixed or {}) + list(bounds or {}), PARAMETER_NAMES)
+        raise IdentificationError(f"{', '.join(bad)}: only vehicle parameters and timing elements are common "
+                                  "to several logs")
+    check_names(list(start or {}) + list(fixed or {}) + list(bounds or {}), common)
     estimate_x0 = tuple(estimate_x0)
     check_names(estimate_x0, STATE_NAMES, "state")
     bad = [s for s in estimate_x0 if s not in ("V", "q", "h")]
     if bad:
         raise IdentificationError(f"initial state(s) {', '.join(bad)} come from the equilibrium; estimate only V, q, h")
-    vals = {**dict(fixed or {}), **dict(start or {})}
+    vals = {k: v for k, v in {**dict(fixed or {}), **dict(start or {})}.items() if k in PARAMETER_NAMES}
     v_start = vehicle.with_params(vals, note="identification start") if vals else vehicle
     names = _segment_names(logs)
     notes = []
     if outputs is None:
         outputs = tuple(o for o in OUTPUTS if all(o in lg.channels for lg in logs))
-        dropped = [o for o in OUTPUTS if o not in outputs and any(o in lg.channels for lg in logs)]
-        if dropped:
-            notes.append(f"not in every log, not fitted: {', '.join(dropped)}")
+    notes.extend(uncommon_channel_notes(logs, names, outputs))
+    check_units(logs, names, outputs)
     trimmer = Trimmer(build_model(v_start), v_start.elevator)
     data = []
     for lg, nm in zip(logs, names):
@@ -308,54 +382,91 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
         data.append(d)
     sims = {} if simulators is None else simulators
     gust_state = (method == "fem") if gust_state is None else bool(gust_state)
-    mkey = ("model", tuple(sorted(v_start.params.items())), gust_state)
+    method_options = dict(method_options or {})
+    gust_opt, scale_ft = method_options.pop("gust", None), method_options.pop("gust_scale_ft", None)
+    gust = (gust or gust_opt or "dryden") if gust_state else None
+    if gust_state:
+        from .ffad_noise import check_gust
+
+        check_gust(gust, scale_ft)
+    mkey = ("model", tuple(sorted(v_start.params.items())), gust_state, gust, scale_ft)
     if mkey not in sims:
         if gust_state:
             from .ffad_noise import ffad_gust_model
 
-            sims[mkey] = ffad_gust_model(v_start)
+            sims[mkey] = ffad_gust_model(v_start, gust=gust, scale_ft=scale_ft)
         else:
             sims[mkey] = ffad_model(v_start, "lbf")  # every log has its thrust (checked above)
     model = sims[mkey]
+    from ffad_opt.flightlog import surface_columns
+
+    from .ffad_timing import timing_setup, with_timing
+
+    kinds = {surface_columns(lg) for lg in logs}
+    if len(kinds) > 1:
+        raise IdentificationError("the logs disagree on their surface columns (some commands, some measured "
+                                  "deflections: '# surface_columns:'); give logs of one kind")
+    dt_min = min(float(d.t[1] - d.t[0]) for d in data)
+    tsetup = timing_setup(v_start, SURFACES, outputs or data[0].outputs, free, dt_min, kinds == {"commands"},
+                          start, fixed, bounds)
+    notes += list(tsetup.notes)
+    steady = None
+    if not tsetup.empty:
+        tkey = ("timing", mkey, tsetup.plan, tuple(sorted(tsetup.values.items())))
+        if tkey not in sims:
+            sims[tkey] = with_timing(model, tsetup)
+        model, steady = sims[tkey]
+        mkey = tkey
     x0_extra = {}
     if gust_state:
-        from .ffad_noise import GUST_STATE
+        from .ffad_noise import DRYDEN_X0, gust_state_name
 
-        estimate_x0 = estimate_x0 + (GUST_STATE,)
-        x0_extra = {GUST_STATE: 0.0}
+        gs = gust_state_name(gust)
+        estimate_x0 = estimate_x0 + (gs,) + (tuple(s for s in DRYDEN_X0 if s not in estimate_x0)
+                                             if gust == "dryden" else ())
+        x0_extra = {gs: 0.0}
+    keep_theta = "theta" in estimate_x0
     n_theta = len(free) + len(logs) * (len(estimate_x0) + len(tuple(output_bias)))
     compiled = use_jit(jit, sum(len(d.t) for d in data), n_theta)
     nsub = None
     segments = []
     for d, nm in zip(data, names):
         dt = float(d.t[1] - d.t[0])
-        ns = default_substeps(v_start.params, dt) if substeps is None else int(substeps)
+        ns = max(default_substeps(v_start.params, dt), tsetup.substeps(dt)) if substeps is None else int(substeps)
         nsub = ns if nsub is None else max(nsub, ns)
         key = (mkey, round(dt, 12), len(d.t), ns, free, estimate_x0, compiled)
         if key not in sims:
             sims[key] = build_ffad_simulator(model, dt, len(d.t), free, len(estimate_x0), substeps=ns,
-                                             jit=compiled, notes=notes)
+                                             jit=compiled, notes=notes, steady=steady, keep_theta=keep_theta)
         sim = sims[key]
         segments.append(Segment(nm, d.t, d.U, d.Z, x0="estimate" if estimate_x0 else "fixed",
-                                x0_values={**dict(zip(STATE_NAMES, map(float, d.trim.x))), **x0_extra},
+                                x0_values={**dict(zip(STATE_NAMES, map(float, d.trim.x))), **x0_extra,
+                                           **{n: 0.0 for n in tsetup.plan.state_names}},   # from the equilibrium
                                 estimate_x0=estimate_x0, output_bias=tuple(output_bias), simulator=sim))
-    prob = build_segmented(model, segments, free, outputs=outputs, weights=weights,
-                           bounds={k: tuple(v) for k, v in (bounds or {}).items() if k in free} or None)
+    bnds = {**{k: tuple(v) for k, v in tsetup.bounds.items()},
+            **{k: tuple(v) for k, v in (bounds or {}).items() if k in free and k not in tsetup.bounds}}
+    prob = build_segmented(model, segments, free, outputs=outputs, weights=weights, bounds=bnds or None)
     build_s = time.perf_counter() - t0
-    st = {k: float(v_start.params[k]) for k in free}
+    st = {k: float(v_start.params[k] if k in v_start.params else tsetup.values[k]) for k in free}
     if method == "oem":
         res = estimate_problem(prob, st, max_iter=max_iter, tol=tol, optimizer=optimizer)
     else:
         from .ffad_noise import default_ffad_noise
         from .methods import run_method
 
-        opts = dict(method_options or {})
+        opts = dict(method_options)
         if method == "fem" and not any(k.startswith("F") for k in opts):
-            from .ffad_noise import GUST_NOISE, GUST_NOISE_START
+            from .ffad_noise import GUST_NOISE, gust_noise_start
 
-            opts.update({GUST_NOISE: GUST_NOISE_START} if gust_state else default_ffad_noise(
+            opts.update({GUST_NOISE: gust_noise_start(gust)} if gust_state else default_ffad_noise(
                 model.states, prob.outputs, [d.Z for d in data], [float(d.t[1] - d.t[0]) for d in data]))
         if method == "fem" and "jit" not in opts:   # the filter recursion's own compile decision
             opts["jit"] = use_jit(jit, sum(len(d.t) for d in data), n_theta * FEM_JIT_WEIGHT)
-        res = run_method(method, prob, st, opts, max_iter=max_iter, tol=tol, optimizer=optimizer)
-    return FFADLogsIdentification(res, tuple(data), names, int(nsub), build_s, prob, st, compiled, tuple(notes))
+        try:
+            res = run_method(method, prob, st, opts, max_iter=max_iter, tol=tol, optimizer=optimizer)
+        except IdentificationError as exc:
+            if method != "fem" or "Riccati" not in str(exc):
+                raise
+            raise IdentificationError(calm_fem_message(logs, exc)) from None
+    return FFADLogsIdentification(res, tuple(data), names, int(nsub), build_s, prob, st, compiled, tuple(notes),
+                                  gust, float(scale_ft) if scale_ft is not None else None)
