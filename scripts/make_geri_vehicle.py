@@ -185,6 +185,51 @@ def build(facts: dict, delta_mid0: float) -> tuple[dict, list]:
     return head, rows
 
 
+def _tf_coeffs(text: str, order: int) -> list[float]:
+    """Coefficients of a transfer function stated as ``K / (s^2 + a s + b)`` or ``K / (s + a)``."""
+    import re
+
+    nums = [float(x) for x in re.findall(r"[0-9]+(?:\.[0-9]+)?", text.replace("s^2", "s"))]
+    if order == 2 and len(nums) == 3:      # K, a, b
+        return nums
+    if order == 1 and len(nums) == 2:      # K, a
+        return nums
+    raise SystemExit(f"make_geri_vehicle: cannot read the transfer function {text!r}")
+
+
+def timing_rows(facts: dict) -> list:
+    """The [timing] entries (name, value, unit, source) from facts.json actuator / sensor_dynamics:
+    a second-order servo and a pure delay per flap pair (the same facts for both pairs), first-order
+    sensor filters for the pitch-rate gyro (sensor group body) and the accelerometers (structural)."""
+    act, sen = facts["actuator"], facts["sensor_dynamics"]
+    k, a, b = _tf_coeffs(act["surface_servo_tf"], 2)
+    if abs(k - b) > 1e-9 * b:
+        raise SystemExit("make_geri_vehicle: the servo has a static gain other than 1; the timing servo has unit gain")
+    omega = math.sqrt(b)
+    zeta = a / (2.0 * omega)
+    rows = []
+    for surf in ("delta_mid", "delta_ob"):
+        rows += [
+            (f"servo_omega_{surf}_radps", omega, "rad/s",
+             f"facts.json actuator.surface_servo_tf {act['surface_servo_tf']}: omega = sqrt({b:g})"),
+            (f"servo_zeta_{surf}", zeta, "-",
+             f"facts.json actuator.surface_servo_tf {act['surface_servo_tf']}: zeta = {a:g} / (2 omega)"),
+            (f"input_delay_{surf}_s", float(act["command_to_deflection_delay_s"]), "s",
+             "facts.json actuator.command_to_deflection_delay_s (command to deflection)"),
+        ]
+    kq, aq = _tf_coeffs(sen["imu_rate_tf"], 1)
+    ka, aa = _tf_coeffs(sen["accelerometer_tf"], 1)
+    rows += [
+        ("sensor_filter_body_hz", aq / (2.0 * math.pi), "Hz",
+         f"facts.json sensor_dynamics.imu_rate_tf {sen['imu_rate_tf']}: f_c = {aq:g} / (2 pi); group body = q "
+         "and theta (assumed: the facts give no attitude filter; theta is filtered like q)"),
+        ("sensor_filter_structural_hz", aa / (2.0 * math.pi), "Hz",
+         f"facts.json sensor_dynamics.accelerometer_tf {sen['accelerometer_tf']}: f_c = {aa:g} / (2 pi); "
+         "group structural = the six accelerometers"),
+    ]
+    return rows
+
+
 def _q(text: str) -> str:
     return json.dumps(text)
 
@@ -200,14 +245,12 @@ def render(head: dict, rows: list, facts: dict) -> str:
     out += ["", "[parameters]"]
     for name, value, unit, source in rows:
         out.append(f"{name} = {{ value = {value!r}, unit = {_q(unit)}, source = {_q(source)} }}")
-    act, sen = facts["actuator"], facts["sensor_dynamics"]
-    out += ["", "# Timing elements (servo, delays, sensor filters) are NOT modelled here: the `timing` work adds",
-            "# them as model elements.  Recorded for it (facts.json actuator / sensor_dynamics):",
-            f"#   servo (command -> deflection, every surface): {act['surface_servo_tf']}",
-            f"#   delay command -> deflection: {act['command_to_deflection_delay_s']} s "
-            f"(the source's conditioned inputs: {act['source_delay_in_conditioned_inputs_samples']} samples)",
-            f"#   pitch-rate sensor: {sen['imu_rate_tf']}",
-            f"#   accelerometers:    {sen['accelerometer_tf']}", ""]
+    out += ["", "# Timing elements (ffad_opt.timing; docs/geri.md \"Timing\"): the record's surface columns are",
+            "# COMMANDS; between command and deflection the servo and the delay, between the sensed signal",
+            "# and the record the sensor filters.", "[timing]"]
+    for name, value, unit, source in timing_rows(facts):
+        out.append(f"{name} = {{ value = {value!r}, unit = {_q(unit)}, source = {_q(source)} }}")
+    out.append("")
     return "\n".join(out)
 
 

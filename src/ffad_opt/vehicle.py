@@ -343,12 +343,13 @@ def load_vehicle(name_or_path: str | Path = "ffad") -> Vehicle:
     head = raw["vehicle"]
     from ffad_opt.timing import check_values
 
-    timing = check_values({k: v for k, (v, _) in raw["timing"].items()}, SURFACES, f"{path}: [timing]")
     for key in ("name", "elevator", "thrust_model"):
         if key not in head:
             raise VehicleDataError(f"{path}: missing vehicle.{key}")
     n_modes, surfaces, stations = check_layout(head.get("modes", N_MODES), head.get("surfaces", list(SURFACES)),
                                                head.get("stations", list(STATIONS)), str(path))
+    # per-surface timing names are those of the vehicle's own surfaces (FFAD: SURFACES, unchanged)
+    timing = check_values({k: v for k, (v, _) in raw["timing"].items()}, surfaces, f"{path}: [timing]")
     params = {k: v for k, v in raw["values"].items() if k in set(parameter_names(n_modes, surfaces, stations))}
     return Vehicle(
         n_modes=n_modes, surfaces=surfaces, stations=stations, mode_names=tuple(head.get("mode_names", ())),

@@ -9,6 +9,10 @@ blocks with respect to each free parameter is the Frechet derivative of the matr
 the matrix expressions), so the sensitivities are those of the discrete model exactly; no
 substeps, and the cost of a sensitivity run is a few matrix products per sample.
 
+Input delays (``delays``: ``(input column, parameter index)`` pairs) are applied to the sampled
+inputs: ``u_j(t_k - tau)`` by linear interpolation between the samples (the first sample held
+before the record starts), with the sensitivity ``-du_j/dt`` (the slope of that interpolation).
+
 A drop-in :class:`~.simulator.Simulator` (``simulate``, ``sensitivities``) for
 :func:`~.oeproblem.setup`; the model's ``f``/``g`` stay the continuous functions the other
 methods (filter error) use.
@@ -25,7 +29,7 @@ from scipy.linalg import expm, expm_frechet
 from .model import OutputErrorModel
 from .simulator import Simulator
 
-__all__ = ["LinearSimulator", "build_linear_simulator", "discretize"]
+__all__ = ["LinearSimulator", "build_linear_simulator", "discretize", "delayed"]
 
 
 def discretize(A, B, dt: float):
@@ -37,6 +41,22 @@ def discretize(A, B, dt: float):
     return E[:nx, :nx], E[:nx, nx:nx + nu], E[:nx, nx + nu:] / dt
 
 
+def delayed(u, dt: float, tau: float):
+    """``(u(t_k - tau), d/dtau of it)`` of one sampled input (module doc)."""
+    u = np.asarray(u, float)
+    n = len(u)
+    s = np.arange(n) - float(tau) / float(dt)
+    i0 = np.clip(np.floor(s).astype(int), 0, max(n - 2, 0))
+    fr = s - i0
+    before = s < 0
+    slope = (u[np.minimum(i0 + 1, n - 1)] - u[i0]) / dt
+    v = u[i0] + fr * slope * dt
+    v[before] = u[0]
+    dv = -slope
+    dv[before] = 0.0
+    return v, dv
+
+
 @dataclass(frozen=True)
 class LinearSimulator(Simulator):
     """Exact discretisation of an LTI model (module doc).  ``abcd(p)`` gives the matrices,
@@ -44,7 +64,18 @@ class LinearSimulator(Simulator):
 
     abcd: ca.Function | None = None
     dabcd: ca.Function | None = None
+    delays: tuple = ()
     _cache: dict = field(default_factory=dict, compare=False, repr=False)
+
+    def _delayed(self, U, p):
+        """The inputs after their delays, and ``[(column, parameter index, d column / d tau)]``."""
+        U = np.array(U, float, copy=True)
+        p = np.asarray(p, float)
+        der = []
+        for j, k in self.delays:
+            U[:, j], dv = delayed(U[:, j], self.dt, p[k])
+            der.append((j, k, dv))
+        return U, der
 
     def _matrices(self, p):
         key = np.asarray(p, float).tobytes()
@@ -58,7 +89,7 @@ class LinearSimulator(Simulator):
 
     def simulate(self, x0, U, p) -> np.ndarray:
         A, B, C, D, (Phi, G1, G2) = self._matrices(p)
-        U = np.asarray(U, float)
+        U, _ = self._delayed(U, p)
         X = self._states(np.asarray(x0, float), U, Phi, G1, G2)
         return X @ C.T + U @ D.T
 
@@ -75,7 +106,7 @@ class LinearSimulator(Simulator):
 
     def sensitivities(self, x0, S0, U, p):
         A, B, C, D, (Phi, G1, G2) = self._matrices(p)
-        U = np.asarray(U, float)
+        U, dly = self._delayed(U, p)
         x0 = np.asarray(x0, float)
         nx, nu = B.shape
         ny = C.shape[0]
@@ -92,14 +123,30 @@ class LinearSimulator(Simulator):
         dU = np.vstack([U[1:] - U[:-1], np.zeros((1, nu))])
         # forcing of the sensitivity recursion, per free parameter: dPhi x + dG1 u + dG2 du
         F = np.zeros((self.n, nx, self.m))
+        gam = None
         for j in range(nw):
             if not (np.any(dA[j]) or np.any(dB[j])):
+                continue
+            if not np.any(dA[j]):   # G1, G2 are linear in B: G = Gamma B (Gamma once, from B = I)
+                if gam is None:
+                    _, g1, g2 = discretize(A, np.eye(nx), self.dt)
+                    gam = (g1, g2)
+                F[:, :, j] = U @ (gam[0] @ dB[j]).T + dU @ (gam[1] @ dB[j]).T
                 continue
             E = np.zeros_like(M)
             E[:nx, :nx], E[:nx, nx:nx + nu] = dA[j], dB[j]
             dE = expm_frechet(M * self.dt, E * self.dt, compute_expm=False)
             dPhi, dG1, dG2 = dE[:nx, :nx], dE[:nx, nx:nx + nu], dE[:nx, nx + nu:] / self.dt
             F[:, :, j] = X @ dPhi.T + U @ dG1.T + dU @ dG2.T
+        # a freed input delay: the input column's derivative drives the state like an input
+        pidx = self.model_param_index()
+        dly_w = []
+        for col, k, dv in dly:
+            if k in pidx:
+                j = pidx[k]
+                ddv = np.concatenate([dv[1:] - dv[:-1], [0.0]])
+                F[:, :, j] += np.outer(dv, G1[:, col]) + np.outer(ddv, G2[:, col])
+                dly_w.append((j, col, dv))
         S = np.array(S0, float).reshape(nx, self.m)
         Ss = np.empty((self.n, nx, self.m))
         for k in range(self.n):
@@ -109,11 +156,17 @@ class LinearSimulator(Simulator):
         dY = np.einsum("yx,kxm->kym", C, Ss)
         if nw:
             dY[:, :, :nw] += np.einsum("jyx,kx->kyj", dC, X) + np.einsum("jyu,ku->kyj", dD, U)
+        for j, col, dv in dly_w:
+            dY[:, :, j] += np.outer(dv, D[:, col])
         return Y, dY
+
+    def model_param_index(self) -> dict:
+        """parameter index in ``p`` -> column of the sensitivity (the free parameters)."""
+        return {self.model.index("params", w): j for j, w in enumerate(self.wrt)}
 
 
 def build_linear_simulator(model: OutputErrorModel, abcd: ca.Function, dt: float, n: int,
-                           wrt: Sequence[str], n_extra: int = 0) -> LinearSimulator:
+                           wrt: Sequence[str], n_extra: int = 0, delays: tuple = ()) -> LinearSimulator:
     """The :class:`LinearSimulator` of ``model`` (``abcd(p) -> A, B, C, D``)."""
     p = ca.SX.sym("p", model.np)
     wrt = tuple(wrt)
@@ -124,4 +177,4 @@ def build_linear_simulator(model: OutputErrorModel, abcd: ca.Function, dt: float
     dabcd = ca.Function("dabcd", [p], jac)
     return LinearSimulator(model=model, dt=float(dt), n=int(n), wrt=wrt, n_extra=int(n_extra), sim_fn=None,
                            sens_fn=None, mode="linear", substeps=1, method="exact-discretisation",
-                           abcd=abcd, dabcd=dabcd)
+                           abcd=abcd, dabcd=dabcd, delays=tuple(delays))

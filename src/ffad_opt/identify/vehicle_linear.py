@@ -13,6 +13,18 @@ The model
     positive down); initial state zero.  This is the form the Geri source identified in (a
     linear model about its record's condition, zero initial state).
 
+Timing (:mod:`ffad_opt.timing`)
+    The vehicle file's ``[timing]`` elements act as parts of the model: servos (states appended
+    after the vehicle's) when ``[reference] surface_columns = "commands"`` (the raw Geri record),
+    sensor filters on every record.  An **input delay** is applied exactly to the sampled inputs
+    (``u(t_k - tau)`` by linear interpolation of the record, the first sample held before it;
+    its sensitivity is minus the interpolated slope), not by a Pade approximant: at the record's
+    151.7 Hz a Pade approximant of 25 ms needs 9 states per input and cannot take more than
+    about 27 ms.  A problem file may give timing names in ``[parameters]`` (``start =
+    "vehicle"``, a number, ``free``) like any parameter.  ``surface_columns = "deflections"``
+    (the source-conditioned record, whose inputs are modelled deflections): servo and delay do
+    not act, a freed one is refused.
+
 The record
     ``[data]`` columns carry their unit (``{column = "accel_cb_fwd_mps2", unit = "m/s^2"}``,
     :mod:`.record_units`: converted to ft/s^2, rad, rad/s, checked against the column name and
@@ -41,7 +53,8 @@ __all__ = ["MODEL_NAME", "RECORD_KINDS", "REFERENCE_KEYS", "Reference", "parse_r
 
 MODEL_NAME = "vehicle-linear"
 RECORD_KINDS = ("deviations", "absolute")
-REFERENCE_KEYS = ("vehicle", "airspeed_fps", "altitude_ft", "record")
+REFERENCE_KEYS = ("vehicle", "airspeed_fps", "altitude_ft", "record", "surface_columns")
+SURFACE_COLUMNS = ("commands", "deflections")
 #: identification output -> output of ffad_opt.eom (the IMU and gyro on the centre body)
 _EOM_OUTPUT = {"theta": "theta_cg", "q": "q_cg"}
 
@@ -52,6 +65,11 @@ class Reference:
     airspeed_fps: float
     altitude_ft: float
     record: str = "deviations"
+    surface_columns: str = "commands"
+
+    @property
+    def commands(self) -> bool:
+        return self.surface_columns == "commands"
 
 
 def parse_reference(table: Mapping, where: str) -> Reference:
@@ -80,7 +98,11 @@ def parse_reference(table: Mapping, where: str) -> Reference:
     rec = table.get("record", "deviations")
     if rec not in RECORD_KINDS:
         raise InputError(f"{where}: reference.record: must be one of {', '.join(RECORD_KINDS)}; got {rec!r}")
-    return Reference(veh, vals["airspeed_fps"], vals["altitude_ft"], rec)
+    sc = table.get("surface_columns", "commands")
+    if sc not in SURFACE_COLUMNS:
+        raise InputError(f"{where}: reference.surface_columns: must be one of {', '.join(SURFACE_COLUMNS)}; "
+                         f"got {sc!r}")
+    return Reference(veh, vals["airspeed_fps"], vals["altitude_ft"], rec, sc)
 
 
 def output_units(vehicle) -> dict[str, tuple[float, str, str]]:
@@ -92,8 +114,9 @@ def output_units(vehicle) -> dict[str, tuple[float, str, str]]:
 
 
 def linear_vehicle_model(vehicle, altitude_ft: float, airspeed_fps: float):
-    """``(OutputErrorModel, trim OperatingPoint, abcd)``: the linear model of ``vehicle`` about its
-    level trim at the condition (module doc); parameters all the vehicle's, defaults its values."""
+    """``(OutputErrorModel, trim OperatingPoint)``: the linear model of ``vehicle`` about its level
+    trim at the condition (module doc), no timing elements; parameters all the vehicle's,
+    defaults its values."""
     import casadi as ca
 
     from ffad_opt.eom import build_model, layout_of
@@ -120,14 +143,104 @@ def linear_vehicle_model(vehicle, altitude_ft: float, airspeed_fps: float):
     outs = ("theta", "q") + tuple(f"accel_{s}" for s in lay.stations)
     idx = [lay.output_names.index(_EOM_OUTPUT.get(o, o)) for o in outs]
     jac = ca.Function("linear_abcd", [xe, ue, p], [ca.jacobian(fx, xe), ca.jacobian(fx, ue),
-                                          ca.jacobian(gx, xe)[idx, :], ca.jacobian(gx, ue)[idx, :]])
+                                                    ca.jacobian(gx, xe)[idx, :], ca.jacobian(gx, ue)[idx, :]])
     A, B, C, D = jac(ca.DM.zeros(lay.nx), ca.DM.zeros(ns), p)
-    f = ca.Function("f", [x, u, p], [ca.mtimes(A, x) + ca.mtimes(B, u)], ["x", "u", "p"], ["xdot"]).expand()
-    g = ca.Function("g", [x, u, p], [ca.mtimes(C, x) + ca.mtimes(D, u)], ["x", "u", "p"], ["y"]).expand()
+    f = ca.Function("f", [x, u, p], [ca.mtimes(A, x) + ca.mtimes(B, u)], ["x", "u", "p"], ["xdot"])
+    g = ca.Function("g", [x, u, p], [ca.mtimes(C, x) + ca.mtimes(D, u)], ["x", "u", "p"], ["y"])
     model = OutputErrorModel(MODEL_NAME, lay.state_names, tuple(lay.surfaces), outs, lay.parameter_names,
                              f, g, constants={}, defaults=dict(vehicle.params))
-    abcd = ca.Function("abcd", [p], [A, B, C, D], ["p"], ["A", "B", "C", "D"])
-    return model, op, abcd
+    return model, op
+
+
+@dataclass(frozen=True)
+class TimedLinear:
+    """The linear model with its timing elements: ``model`` (states: the vehicle's, then the
+    servo / filter states; parameters: the vehicle's, then the element parameters, then the
+    input delays), ``abcd(p) -> A, B, C, D`` of it, the input ``delays`` ``((input index,
+    parameter index), ...)`` applied to the sampled inputs, the element ``values`` and ``notes``."""
+
+    model: object
+    abcd: object
+    delays: tuple
+    values: Mapping[str, float]
+    plan: object
+    notes: tuple[str, ...] = ()
+
+    def delay_values(self, p) -> list[float]:
+        return [float(np.asarray(p, float)[k]) for _, k in self.delays]
+
+
+def _specific_name(shared: str, target: str) -> str:
+    from ffad_opt.timing import _specific
+
+    return _specific(shared, target)
+
+
+def timed_linear_model(base, values: Mapping[str, float], free, dt: float, commands: bool,
+                       bounds: Mapping[str, tuple] | None = None) -> TimedLinear:
+    """``base`` (:func:`linear_vehicle_model`) with the timing ``values`` (vehicle file, then the
+    problem file's) as model elements (module doc); ``free``: the names estimated."""
+    import casadi as ca
+
+    from ffad_opt import timing as T
+
+    from .model import OutputErrorModel
+
+    surfaces = tuple(base.inputs)
+    names = set(T.timing_names(surfaces))
+    values = T.check_values({k: v for k, v in values.items() if k in names}, surfaces, "timing")
+    free_t = [f for f in free if f in names]
+    notes = []
+    input_names = {n for n in names if n.startswith(("servo_", "input_delay"))}
+    if not commands:
+        bad = [f for f in free_t if f in input_names]
+        if bad:
+            raise IdentificationError(
+                f"{', '.join(bad)}: the record's surface columns are deflections (reference.surface_columns), so "
+                "servo and input-delay elements do not act on it; free output elements only, or fit a record of "
+                "commands")
+        on = sorted(k for k in input_names if values.get(k, 0.0) > 0)
+        if on:
+            notes.append(f"{', '.join(on)} not applied: the record's surface columns are deflections")
+        values = {k: (0.0 if k in input_names else v) for k, v in values.items()}
+    delays = {}
+    for sname in surfaces:
+        d = _specific_name("input_delay_s", sname)
+        d = d if d in values or d in free_t else "input_delay_s"
+        if values.get(d, 0.0) > 0 or d in free_t:
+            delays[sname] = d
+    plan_values = {k: v for k, v in values.items() if not k.startswith("input_delay")}
+    plan_free = [f for f in free_t if not f.startswith("input_delay")]
+    pl = T.plan(plan_values, surfaces, T.sensor_groups(base.outputs), free=plan_free,
+                nyquist_radps=math.pi / dt, bounds=bounds or {})
+    aug = T.augment(base.f, base.g, pl, base.inputs, base.outputs)
+    delay_names = tuple(n for n in dict.fromkeys(delays.values()) if n not in pl.param_names)
+    params = tuple(base.params) + pl.param_names + delay_names
+    nb = len(base.params) + len(pl.param_names)
+    nx, nu = aug.f.size1_in(0), aug.f.size1_in(1)
+    x, u, p = ca.SX.sym("x", nx), ca.SX.sym("u", nu), ca.SX.sym("p", len(params))
+    fx, gx = aug.f(x, u, p[:nb]), aug.g(x, u, p[:nb])
+    z = ca.DM.zeros(nx + nu)
+    mats = [ca.substitute(ca.jacobian(e, v), ca.vertcat(x, u), z) for e, v in ((fx, x), (fx, u), (gx, x), (gx, u))]
+    abcd = ca.Function("abcd", [p], mats, ["p"], ["A", "B", "C", "D"])
+    f = ca.Function("f", [x, u, p], [fx], ["x", "u", "p"], ["xdot"])
+    g = ca.Function("g", [x, u, p], [gx], ["x", "u", "p"], ["y"])
+    defaults = {**dict(base.defaults), **{n: values.get(n, 0.0) for n in pl.param_names + delay_names}}
+    model = OutputErrorModel(MODEL_NAME, tuple(base.states) + pl.state_names, base.inputs, base.outputs, params,
+                             f, g, constants={}, defaults=defaults)
+    dl = tuple((surfaces.index(sn), params.index(n)) for sn, n in delays.items())
+    if delays:
+        notes.append("input delay applied to the sampled inputs (linear interpolation): "
+                     + ", ".join(f"{sn} {values.get(n, 0.0) * 1e3:g} ms" for sn, n in delays.items()))
+    if not pl.empty:
+        notes.append(f"timing elements: {T.describe(pl, values)}")
+    return TimedLinear(model, abcd, dl, types_proxy(values), pl, tuple(notes))
+
+
+def types_proxy(d):
+    import types
+
+    return types.MappingProxyType(dict(d))
 
 
 @dataclass(frozen=True)
@@ -146,6 +259,9 @@ class LinearIdentification:
     build_s: float
     identify_s: float
     notes: tuple[str, ...] = field(default_factory=tuple)
+    p_full: object = None               # the model's parameter vector at the estimate
+    abcd: object = None                 # A, B, C, D of the model (with its timing elements)
+    delays: tuple = ()                  # the input delays ((input column, parameter index), ...)
 
 
 def _record(spec, model, trim_y, op, ref: Reference):
@@ -193,64 +309,110 @@ def _record(spec, model, trim_y, op, ref: Reference):
     return t, U, Z, notes
 
 
-def resolve_vehicle_starts(spec, vehicle):
-    """``spec`` with every ``start = "vehicle"`` parameter (nan) at the vehicle file's value."""
+def _vehicle_value(vehicle, name):
+    if name in vehicle.params:
+        return float(vehicle.params[name])
+    if name in getattr(vehicle, "timing", {}):
+        return float(vehicle.timing[name])
+    from ffad_opt import timing as T
+
+    if name in T.timing_names(vehicle.surfaces):
+        return 0.0     # an element the vehicle file does not declare: none
+    raise InputError(f"parameter {name!r} is neither a parameter of vehicle {vehicle.name!r} nor one of its "
+                     f"timing elements")
+
+
+def resolve_vehicle_starts(spec, vehicle, dt: float | None = None):
+    """``spec`` with every ``start = "vehicle"`` parameter (nan) at the vehicle file's value (or
+    its ``[timing]`` value); a freed timing element that is none starts at
+    :func:`ffad_opt.timing.free_start` and gets :func:`ffad_opt.timing.free_bounds` unless the
+    problem gives bounds."""
     import dataclasses
 
+    from ffad_opt import timing as T
+
+    tnames = set(T.timing_names(vehicle.surfaces))
     params = []
     for ps in spec.parameters:
         if math.isnan(ps.start):
-            v = float(vehicle.params[ps.name])
+            v = _vehicle_value(vehicle, ps.name)
+            if ps.name in tnames and ps.free and not v > 0:
+                v = T.free_start(ps.name, 0.0, dt or 0.01)
             if not ps.lower <= v <= ps.upper:
                 raise InputError(f"{spec.path}: parameters.{ps.name}: the vehicle's value {v:g} lies outside "
                                  f"the bounds [{ps.lower:g}, {ps.upper:g}]")
             ps = dataclasses.replace(ps, start=v)
+        if ps.name in tnames and ps.free and not (math.isfinite(ps.lower) and math.isfinite(ps.upper)):
+            lo, hi = T.free_bounds(ps.name, ps.start)
+            ps = dataclasses.replace(ps, lower=max(lo, ps.lower), upper=min(hi, ps.upper))
         params.append(ps)
     return dataclasses.replace(spec, parameters=tuple(params))
 
 
-def identify_linear(spec, vehicle, *, substeps: int | None = None) -> LinearIdentification:
+def identify_linear(spec, vehicle) -> LinearIdentification:
     """Estimate ``spec`` (model ``"vehicle-linear"``, overrides applied) for ``vehicle``."""
+    import dataclasses
+
+    from ffad_opt import timing as T
+    from ffad_opt.eom import build_model, layout_of
+
     from .engine import estimate
-    from .ffad import default_substeps
     from .fit_quality import fit_quality
+    from .linear_simulator import build_linear_simulator, delayed
     from .oeproblem import setup
-    from .linear_simulator import build_linear_simulator
 
     t_build = time.perf_counter()
     ref = parse_reference(spec.reference, str(spec.path))
-    model, op, abcd = linear_vehicle_model(vehicle, ref.altitude_ft, ref.airspeed_fps)
-    from ffad_opt.eom import build_model
-
+    base, op = linear_vehicle_model(vehicle, ref.altitude_ft, ref.airspeed_fps)
     m = build_model(vehicle)
     y_all = np.asarray(m.g(op.x, op.u, vehicle.vector()), float).ravel()
-    from ffad_opt.eom import layout_of
-
     names = layout_of(vehicle).output_names
-    trim_y = [y_all[names.index(_EOM_OUTPUT.get(o, o))] for o in model.outputs]
-    from .ffad import check_names
+    trim_y = [y_all[names.index(_EOM_OUTPUT.get(o, o))] for o in base.outputs]
+    tnames = set(T.timing_names(vehicle.surfaces))
+    valid = set(base.params) | tnames
+    for n in [p.name for p in spec.parameters]:
+        if n not in valid:
+            import difflib
 
-    check_names(spec.free, model.params)
-    check_names(list(spec.fixed), model.params)
-    spec = resolve_vehicle_starts(spec, vehicle)
-    t, U, Z, notes = _record(spec, model, trim_y, op, ref)
+            close = difflib.get_close_matches(n, sorted(valid), 3)
+            raise InputError(f"{spec.path}: parameters.{n}: not a parameter of vehicle {vehicle.name!r} nor a timing "
+                             f"element" + (f"; did you mean {', '.join(close)}?" if close else ""))
+    t, U, Z, notes = _record(spec, base, trim_y, op, ref)
     dt = float(t[1] - t[0])
-    # the filter-error recursion integrates f by RK4: substeps from the fastest mode
-    nsub = default_substeps(vehicle.params, dt) if substeps is None else int(substeps)
-    compiled = False
-    sim = build_linear_simulator(model, abcd, dt, len(t), spec.free, len(spec.estimate_x0))
-    if substeps is not None or spec.method != "oem":
-        import dataclasses
-
-        sim = dataclasses.replace(sim, substeps=nsub)
-    prob = setup(model, t, U, Z, spec.free, x0=np.zeros(model.nx), fixed=dict(spec.fixed) or None,
+    spec = resolve_vehicle_starts(spec, vehicle, dt)
+    tvals = {**dict(getattr(vehicle, "timing", {})),
+             **{p.name: p.start for p in spec.parameters if p.name in tnames}}
+    tb = {p.name: (p.lower, p.upper) for p in spec.parameters if p.name in tnames and p.free}
+    tl = timed_linear_model(base, tvals, spec.free, dt, ref.commands, tb)
+    model = tl.model
+    notes = list(notes) + list(tl.notes)
+    if spec.method != "oem" and any(model.params[k] in spec.free for _, k in tl.delays):
+        raise IdentificationError(f"{spec.path}: a freed input delay needs method oem (the other methods use the "
+                                  "continuous model, to which the delay is applied as a fixed shift of the inputs)")
+    delays = tl.delays
+    Uin = U
+    if spec.method != "oem" and delays:    # the continuous model: the inputs shifted beforehand
+        p0 = np.array([tl.values.get(n, vehicle.params.get(n, 0.0)) for n in model.params], float)
+        Uin = np.array(U, float, copy=True)
+        for j, k in delays:
+            Uin[:, j] = delayed(U[:, j], dt, p0[k])[0]
+        delays = ()
+    sim = build_linear_simulator(model, tl.abcd, dt, len(t), spec.free, len(spec.estimate_x0), delays)
+    if spec.method != "oem":   # filter error etc. integrate f by RK4: substeps for the fastest element
+        A0 = np.asarray(tl.abcd(np.array([model.defaults.get(n, 0.0) for n in model.params]))[0], float)
+        w = float(np.max(np.abs(np.linalg.eigvals(A0))))
+        sim = dataclasses.replace(sim, substeps=max(1, int(math.ceil(w * dt / T.STEP_OMEGA_H))))
+    fixed = {**{n: v for n, v in spec.fixed.items()}}
+    fixed.update({n: tl.values.get(n, 0.0) for n in model.params if n in tnames and n not in spec.free
+                  and n not in fixed})
+    prob = setup(model, t, Uin, Z, spec.free, x0=np.zeros(model.nx), fixed=fixed or None,
                  estimate_x0=spec.estimate_x0, output_bias=spec.output_bias, outputs=spec.outputs,
                  weights=dict(spec.weights) or None, bounds=spec.bounds or None, simulator=sim)
     build_s = time.perf_counter() - t_build
     t0 = time.perf_counter()
-    start = {k: v for k, v in spec.start.items()}
+    start = dict(spec.start)
     if spec.method == "oem":
-        res = estimate(model, t, U, Z, spec.free, start=start, problem=prob, max_iter=spec.max_iter,
+        res = estimate(model, t, Uin, Z, spec.free, start=start, problem=prob, max_iter=spec.max_iter,
                        tol=spec.tol, method=spec.optimizer)
     else:
         from .methods import run_method
@@ -258,16 +420,16 @@ def identify_linear(spec, vehicle, *, substeps: int | None = None) -> LinearIden
         res = run_method(spec.method, prob, start, spec.method_options.get(spec.method, {}),
                          max_iter=spec.max_iter, tol=spec.tol, optimizer=spec.optimizer)
     identify_s = time.perf_counter() - t0
-    # the deterministic simulation at the estimate (also for filter error)
+    # the deterministic simulation at the estimate (also for filter error: not the one-step prediction)
     p = prob.p_base.copy()
     p[prob.p_idx] = [res.params[n].value for n in spec.free]
     x0 = prob.x0_base.copy()
-    for j, s in enumerate(spec.estimate_x0):
-        x0[model.states.index(s)] = res.params[f"x0_{s}"].value
+    for s_ in spec.estimate_x0:
+        x0[model.states.index(s_)] = res.params[f"x0_{s_}"].value
     Ysim = sim.simulate(x0, prob.U, p)[:, prob.out_idx]
     for j, o in enumerate(prob.outputs):
         if f"bias_{o}" in res.params:
             Ysim[:, j] += res.params[f"bias_{o}"].value
     fit = fit_quality(prob.Z, Ysim, prob.outputs)
-    return LinearIdentification(res, t, prob.Z, Ysim, fit, model, prob, op, ref, nsub, compiled, build_s,
-                                identify_s, tuple(notes))
+    return LinearIdentification(res, t, prob.Z, Ysim, fit, model, prob, op, ref, sim.substeps, False, build_s,
+                                identify_s, tuple(notes), p_full=p, abcd=tl.abcd, delays=tl.delays)
