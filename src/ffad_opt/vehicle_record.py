@@ -52,11 +52,18 @@ _HEX64 = re.compile(r"[0-9a-f]{64}")
 _SHOWN = 12   # hash characters quoted in messages
 
 
+def _param_names(vehicle: Vehicle) -> tuple[str, ...]:
+    """The FFAD's PARAMETER_NAMES (order unchanged for the FFAD), or another family member's own names."""
+    if all(n in vehicle.params for n in PARAMETER_NAMES):
+        return PARAMETER_NAMES
+    return tuple(vehicle.params)
+
+
 def parameters_sha256(vehicle: Vehicle) -> str:
     """SHA-256 of the resolved vehicle: every parameter value (exact ``float.hex``), the
     elevator and the thrust model (not the name, units, sources or file layout)."""
     doc = {"elevator": vehicle.elevator, "thrust_model": vehicle.thrust_model,
-           "parameters": {n: float(vehicle.params[n]).hex() for n in PARAMETER_NAMES}}
+           "parameters": {n: float(vehicle.params[n]).hex() for n in _param_names(vehicle)}}
     return hashlib.sha256(json.dumps(doc, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
@@ -80,7 +87,7 @@ def vehicle_record(vehicle: Vehicle, given: str,
     ``--vehicle`` argument) with ``overrides``: ``(from, {name: value})`` groups in the order
     they were applied (names that are not vehicle parameters are left out)."""
     flat = [{"name": n, "value": float(v), "from": str(src)}
-            for src, values in overrides for n, v in dict(values).items() if n in PARAMETER_NAMES]
+            for src, values in overrides for n, v in dict(values).items() if n in vehicle.params]
     return {"name": vehicle.name, "given": str(given),
             "file": str(Path(vehicle.path).resolve()) if vehicle.path else None,
             "files": [{"path": str(Path(f).resolve()), "sha256": file_sha256(f)} for f in vehicle.files],
@@ -129,7 +136,7 @@ def _differences(a: Vehicle, b: Vehicle, n: int = 3) -> str:
     """The first ``n`` parameters (and elevator / thrust model) where ``a`` and ``b`` differ."""
     out = [f"{k} {getattr(a, k)} vs {getattr(b, k)}" for k in ("elevator", "thrust_model")
            if getattr(a, k) != getattr(b, k)]
-    diff = [k for k in PARAMETER_NAMES if a.params[k] != b.params[k]]
+    diff = [k for k in _param_names(a) if a.params.get(k) != b.params.get(k)]
     out += [f"{k} = {a.params[k]:.6g} vs {b.params[k]:.6g}" for k in diff[:n]]
     more = len(diff) - min(len(diff), n)
     return ", ".join(out) + (f" and {more} more" if more else "")

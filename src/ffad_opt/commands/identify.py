@@ -506,10 +506,76 @@ def _run_ffad(args, spec):
 # ------------------------------------------------------------------------------------------
 # other models (HFB-320, ...): the problem file's own data layout
 # ------------------------------------------------------------------------------------------
+def _run_vehicle_linear(args, spec):
+    """A problem file of model ``vehicle-linear`` (:mod:`ffad_opt.identify.vehicle_linear`): the
+    linear model of a vehicle of the family, with its timing elements, from a record such as Geri's."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from ffad_opt import timing as T
+    from ffad_opt.errors import InputError
+    from ffad_opt.eom import layout_of
+    from ffad_opt.identify.problem_options import apply_overrides
+    from ffad_opt.identify.vehicle_linear import identify_linear, output_units, parse_reference
+    from ffad_opt.vehicle import load_vehicle
+
+    for opt in _FFAD_ONLY + ("multistart",):
+        if getattr(args, opt, None) not in (None, False, 0):
+            raise InputError(f"--{opt.replace('_', '-')} does not apply to problem model 'vehicle-linear'")
+    if args.start not in (None, "given"):
+        raise InputError(f"--start {args.start}: problem model 'vehicle-linear' starts from its given values")
+    ref = parse_reference(spec.reference, str(spec.path))
+    vehicle = load_vehicle(ref.vehicle)
+    lay = layout_of(vehicle)
+    tnames = T.timing_names(vehicle.surfaces)
+    defaults = {**dict(vehicle.params), **{n: float(vehicle.timing.get(n, 0.0)) for n in tnames}}
+    stub = SimpleNamespace(params=tuple(lay.parameter_names) + tuple(tnames), defaults=defaults,
+                           states=tuple(lay.state_names))
+    method, optimizer = _method(args)
+    outputs = _names(args.outputs, "--outputs")
+    spec = apply_overrides(spec, stub, args.logs[0] if len(args.logs) == 1 else None,
+                           free=_names(args.free, "--free"), output_bias=_names(args.bias, "--bias"),
+                           estimate_x0=_names(args.estimate_x0, "--estimate-x0"), max_iter=args.max_iter,
+                           tol=args.tol, method=method, optimizer=optimizer)
+    if len(args.logs) > 1:
+        raise InputError("problem model 'vehicle-linear' fits one record; give one DATA file")
+    if outputs is not None:
+        from ffad_opt.identify.ffad import check_names
+
+        check_names(outputs, tuple(spec.data.outputs), "output")
+        spec = dataclasses.replace(spec, outputs=tuple(outputs),
+                                   weights={k: v for k, v in spec.weights.items() if k in outputs},
+                                   output_bias=tuple(b for b in spec.output_bias if b in outputs))
+    li = identify_linear(spec, vehicle)
+    res, t = li.result, li.t
+    source = args.log or str(spec.data_path())
+    info = {"model": spec.model, "log": source, "problem": str(spec.path), "vehicle": vehicle.name,
+            "samples": int(len(t)), "sample_rate_hz": float(1.0 / (t[1] - t[0])),
+            "duration_s": float(len(t) - 1) * float(t[1] - t[0]),
+            "reference_altitude_ft": ref.altitude_ft, "reference_airspeed_fps": ref.airspeed_fps,
+            "surface_columns": ref.surface_columns, "build_s": li.build_s, "identify_s": li.identify_s}
+    from ffad_opt.vehicle_record import vehicle_record
+
+    import math
+
+    fixed = {n: v for n, v in spec.fixed.items()
+             if n in vehicle.params and not math.isnan(v) and v != vehicle.params[n]}
+    info["vehicle_record"] = vehicle_record(vehicle, ref.vehicle, [(f"problem {spec.path}", fixed)] if fixed else [])
+    from ffad_opt.identify.ffad_problem import parameter_units
+
+    punits = {**parameter_units(vehicle), **{n: T.unit_of(n) for n in tnames},
+              **{p.name: p.unit for p in spec.parameters if p.unit}}
+    return dict(result=res, ms=None, t=t, info=info, notes=list(li.notes), units=output_units(vehicle),
+                param_units=punits, fit=li.fit,
+                title=f"{vehicle.name} linear model from {args.log or spec.data_path().name}")
+
+
 def _run_generic(args, spec):
     from ffad_opt.errors import InputError
     from ffad_opt.identify.problem_options import apply_overrides, build_problem_model, identify_problem
 
+    if spec.model == "vehicle-linear":
+        return _run_vehicle_linear(args, spec)
     for opt in _FFAD_ONLY:
         if getattr(args, opt, None) not in (None, False):
             raise InputError(f"--{opt.replace('_', '-')} applies to FFAD logs only "

@@ -61,7 +61,7 @@ def run(args) -> int:
     if args.json:
         print_json(d)
         return 0
-    print(f"FFAD trim ({d['vehicle']}): {d['altitude_ft']:g} ft, {d['airspeed_fps']:.3f} ft/s "
+    print(f"{'FFAD' if str(d['vehicle']).startswith('ffad') else str(d['vehicle']).capitalize()} trim ({d['vehicle']}): {d['altitude_ft']:g} ft, {d['airspeed_fps']:.3f} ft/s "
           f"({d['airspeed_kt']:.2f} kt TAS), gamma {d['gamma_deg']:g} deg, qbar {d['dynamic_pressure_psf']:.4f} psf")
     print(f"  alpha_deg   {d['alpha_deg']:10.4f}")
     print(f"  theta_deg   {d['theta_deg']:10.4f}")

@@ -99,6 +99,22 @@ def _is_nuisance(name: str, kind: str | None) -> bool:
     return (kind in ("x0", "bias", "noise") or name.startswith(NUISANCE_PREFIXES) or name in NUISANCE_NAMES)
 
 
+def _vehicle_names(vehicle_name: str) -> tuple[tuple[str, ...], tuple[str, ...]]:
+    """``(parameter names, timing element names)`` of the vehicle ``vehicle_name`` (the FFAD's
+    :data:`PARAMETER_NAMES` for the FFAD; a family member's own layout otherwise).  Timing elements
+    (servo, delay, sensor filter) do not enter the flutter boundary: they are marginalised out."""
+    from ffad_opt.timing import timing_names
+    from ffad_opt.vehicle import SURFACES, load_vehicle, parameter_names
+
+    try:
+        v = load_vehicle(vehicle_name)
+    except Exception:   # noqa: BLE001 - an unknown name: the FFAD's names (the old behaviour)
+        return PARAMETER_NAMES, timing_names(SURFACES)
+    if all(n in v.params for n in PARAMETER_NAMES):
+        return PARAMETER_NAMES, timing_names(v.surfaces)
+    return parameter_names(v.n_modes, v.surfaces, v.stations), timing_names(v.surfaces)
+
+
 def check_psd(C: np.ndarray, where: str) -> None:
     """Symmetric (to 1e-8 of its largest entry) and no eigenvalue below -1e-10 of the largest."""
     scale = float(np.abs(C).max()) if C.size else 0.0
@@ -182,8 +198,8 @@ def read_identified(path, vehicle_name: str, kind: str = "corrected",
     if not isinstance(doc, dict):
         raise InputError(f"{where}: expected the JSON object written by identify --json")
     model = doc.get("model")
-    if model is not None and model != "ffad":
-        raise InputError(f"{where}: identified on model {model!r}, not an FFAD vehicle")
+    if model is not None and model not in ("ffad", "vehicle-linear"):
+        raise InputError(f"{where}: identified on model {model!r}, not a vehicle of the FFAD family")
     veh = doc.get("vehicle")
     if veh != vehicle_name:
         raise InputError(f"{where}: identified on vehicle {veh!r}, not {vehicle_name!r} (--vehicle)")
@@ -231,10 +247,12 @@ def select_identified(names, estimates, covariance, vehicle_name: str, kind: str
     C = np.asarray(covariance, float)
     kinds = kinds or {}
     keep, drop = [], []
+    pnames, tnames = _vehicle_names(vehicle_name)
+    pnames, tnames = set(pnames), set(tnames)
     for i, n in enumerate(names):
-        if _is_nuisance(n, kinds.get(n)):
+        if _is_nuisance(n, kinds.get(n)) or n in tnames:
             drop.append(n)
-        elif n in PARAMETER_NAMES:
+        elif n in pnames:
             keep.append(i)
         else:
             raise InputError(f"{where}: free parameter {n!r} is not a parameter of vehicle {vehicle_name!r}")

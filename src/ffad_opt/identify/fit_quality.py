@@ -38,4 +38,8 @@ def report_lines(fit: dict) -> list[str]:
     for o, v in fit["outputs"].items():
         lines.append(f"  {o:<16} R^2 {v['r2']:8.4f}   Theil U {v['theil']:7.4f}")
     lines.append(f"  {'mean':<16} R^2 {fit['r2_mean']:8.4f}")
+    st = fit.get("start")
+    if st:
+        lines.append("  at the start values: " + ", ".join(f"{o} {v['r2']:.3f}" for o, v in st["outputs"].items())
+                     + f"; mean {st['r2_mean']:.3f}")
     return lines

@@ -88,6 +88,8 @@ def report_json(report) -> dict:
     }
     if report.get("adequacy") is not None:
         d["adequacy"] = report["adequacy"].as_dict()
+    if report.get("fit") is not None:   # R^2 and Theil U of the simulated output (fit_quality)
+        d["fit_quality"] = report["fit"]
     ms = report["ms"]
     if ms is not None:
         d["multistart"] = {"starts": int(len(ms.costs)), "reached_best": int(ms.reached.sum()),
@@ -123,7 +125,7 @@ def print_report(report) -> None:
     if x0 and "eta1" in x0:
         print(f"  initial state: V {x0['V']:.3f} ft/s, alpha {x0['alpha'] * _DEG:.4f} deg, theta "
               f"{x0['theta'] * _DEG:.4f} deg, h {x0['h']:.1f} ft, eta "
-              + ", ".join(f"{x0[f'eta{i}']:.3e}" for i in (1, 2, 3)))
+              + ", ".join(f"{x0[f'eta{i}']:.3e}" for i in range(1, 100) if f"eta{i}" in x0))
     print(f"  {r.method}: {status(r)} after {r.iterations} iterations "
           f"({r.message}); cost det(R) {r.cost:.6e}; {r.n_evaluations} evaluations, {r.elapsed:.3f} s")
     w = max([len(n) for n in r.names] + [9])
@@ -143,6 +145,12 @@ def print_report(report) -> None:
     for o, v in r.rms.items():
         f, du, _ = units.get(o, (1.0, "", ""))
         print(f"    {o:<10} {v * f:.5g} {du}")
+    if report.get("fit") is not None:
+        from .fit_quality import report_lines as fit_lines
+
+        print()
+        for ln in fit_lines(report["fit"]):
+            print("  " + ln)
     if r.diagnostics is not None:
         print()
         for ln in r.diagnostics.report_lines():

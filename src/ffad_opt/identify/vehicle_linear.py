@@ -409,8 +409,12 @@ def identify_linear(spec, vehicle) -> LinearIdentification:
                  estimate_x0=spec.estimate_x0, output_bias=spec.output_bias, outputs=spec.outputs,
                  weights=dict(spec.weights) or None, bounds=spec.bounds or None, simulator=sim)
     build_s = time.perf_counter() - t_build
-    t0 = time.perf_counter()
     start = dict(spec.start)
+    # the fit of the start model (every parameter at its start value), for comparison
+    p_start = prob.p_base.copy()
+    p_start[prob.p_idx] = [start[n] for n in spec.free]
+    fit_start = fit_quality(prob.Z, sim.simulate(prob.x0_base, prob.U, p_start)[:, prob.out_idx], prob.outputs)
+    t0 = time.perf_counter()
     if spec.method == "oem":
         res = estimate(model, t, Uin, Z, spec.free, start=start, problem=prob, max_iter=spec.max_iter,
                        tol=spec.tol, method=spec.optimizer)
@@ -431,5 +435,6 @@ def identify_linear(spec, vehicle) -> LinearIdentification:
         if f"bias_{o}" in res.params:
             Ysim[:, j] += res.params[f"bias_{o}"].value
     fit = fit_quality(prob.Z, Ysim, prob.outputs)
+    fit["start"] = {"outputs": fit_start["outputs"], "r2_mean": fit_start["r2_mean"]}
     return LinearIdentification(res, t, prob.Z, Ysim, fit, model, prob, op, ref, sim.substeps, False, build_s,
                                 identify_s, tuple(notes), p_full=p, abcd=tl.abcd, delays=tl.delays)
