@@ -1,0 +1,238 @@
+"""Geri identification (problem model ``vehicle-linear``): recovery of known parameters from
+simulated Geri records with servo, delay and sensor filters; the real record's fit table; bad
+input on the new paths (one line, exit 2).  Data tests read ../shared/data/geri (skip when absent;
+the data are never copied into the project)."""
+from __future__ import annotations
+
+import json
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from ffad_opt.cli import main
+
+
+def _shared() -> Path:
+    env = os.environ.get("FFAD_SHARED")
+    return Path(env) if env else Path(__file__).resolve().parents[1].parent / "shared"
+
+
+GERI = _shared() / "data" / "geri"
+RAW = GERI / "flight_segment_raw.csv"
+ROOT = Path(__file__).resolve().parents[1]
+RAW_PROBLEM = ROOT / "problems" / "geri" / "raw-source-conditioning.toml"
+needs_data = pytest.mark.skipif(not RAW.is_file(), reason=f"Geri data not found at {GERI}")
+DT = 0.006591796875        # facts.json flight_segment.dt_s
+FT = 0.3048
+
+COLUMNS = {"theta": "theta_rad", "q": "q_radps", **{f"accel_{s}": f"accel_{s}_mps2" for s in
+                                                   ("cb_fwd", "cb_aft", "lwing_fwd", "lwing_aft", "rwing_fwd",
+                                                    "rwing_aft")}}
+
+
+def _problem_text(csv: Path, free: dict, *, fixed: dict | None = None, conditioning: str = "", accel_unit="m/s^2",
+                  record="absolute", max_iter=30) -> str:
+    outs = "\n".join(f'{k} = {{ column = "{c}", unit = "{"rad" if k == "theta" else "rad/s" if k == "q" else accel_unit}" }}'
+                     for k, c in COLUMNS.items())
+    pars = "\n".join(f'{k} = {{ start = {v!r} }}' for k, v in free.items())
+    pars += "\n" + "\n".join(f'{k} = {{ start = {v!r}, free = false }}' for k, v in (fixed or {}).items())
+    return f'''[problem]
+name = "geri-test"
+model = "vehicle-linear"
+[reference]
+vehicle = "geri"
+airspeed_fps = 75.45931758530183
+altitude_ft = 1000.0
+record = "{record}"
+surface_columns = "commands"
+{conditioning}
+[data]
+file = "{csv}"
+root = "absolute"
+format = "csv"
+dt = {DT!r}
+[data.inputs]
+delta_mid = {{ column = "cmd_mid_rad", unit = "rad" }}
+delta_ob = {{ column = "cmd_ob_rad", unit = "rad" }}
+[data.outputs]
+{outs}
+[outputs]
+fit = ["q", "accel_cb_fwd", "accel_cb_aft", "accel_lwing_fwd", "accel_lwing_aft", "accel_rwing_fwd", "accel_rwing_aft"]
+[parameters]
+{pars}
+[estimation]
+method = "oem"
+max_iter = {max_iter}
+tol = 1e-6
+'''
+
+
+TRUTH = {   # perturbed from problems/geri.toml: flap effectiveness, mode-1 stiffness, servo, delay
+    "CL_delta_mid": 0.90, "Cm_delta_mid": -0.36, "C_Q1_delta_mid": 0.125, "C_Q1_eta1": -0.30,
+    "input_delay_delta_mid_s": 0.022, "servo_omega_delta_ob_radps": 280.0,
+}
+
+
+def _simulate_record(tmp_path: Path, truth: dict, seed: int, noise_frac=0.05) -> Path:
+    """A Geri record (the real record's format: SI, absolute, gravity in the accelerometers) from
+    the raw record's two commands through the vehicle-linear model with servo, delay and sensor
+    filters at ``truth``, plus white noise of ``noise_frac`` of each output's RMS."""
+    import pandas as pd
+
+    from ffad_opt.identify.problem import load_problem
+    from ffad_opt.identify.vehicle_linear import identify_linear
+    from ffad_opt.vehicle import load_vehicle
+
+    raw = pd.read_csv(RAW)
+    n = len(raw)
+    # a zero-output record only to build the model and simulator of the problem
+    frame = pd.DataFrame({"time_s": np.arange(n) * DT, "cmd_mid_rad": raw["cmd_mid_rad"], "cmd_ob_rad": raw["cmd_ob_rad"]})
+    frame["theta_rad"] = 0.0349
+    frame["q_radps"] = 0.0
+    for k, c in COLUMNS.items():
+        if k.startswith("accel"):
+            frame[c] = -9.80665
+    probe = tmp_path / "probe.csv"
+    frame.to_csv(probe, index=False)
+    ptxt = tmp_path / "probe.toml"
+    ptxt.write_text(_problem_text(probe, {k: v for k, v in truth.items()}, max_iter=1))
+    spec = load_problem(ptxt)
+    li = identify_linear(spec, load_vehicle("geri"))
+    prob = li.problem
+    p = prob.p_base.copy()
+    for k, v in truth.items():
+        p[li.model.params.index(k)] = v
+    from ffad_opt.identify.linear_simulator import build_linear_simulator
+
+    sim = build_linear_simulator(li.model, li.abcd, DT, n, (), 0, li.delays)
+    Y = sim.simulate(np.zeros(li.model.nx), prob.U, p)
+    rng = np.random.default_rng(seed)
+    veh = load_vehicle("geri")
+    trim_y = dict(zip(li.model.outputs, _trim_outputs(veh, li)))
+    out = frame.copy()
+    for j, o in enumerate(li.model.outputs):
+        y = Y[:, j]
+        y = y + rng.normal(0.0, noise_frac * float(np.sqrt(np.mean(y ** 2))), n)
+        y = y + trim_y[o]
+        out[COLUMNS[o]] = y * (FT if o.startswith("accel") else 1.0)
+    path = tmp_path / f"sim_{seed}.csv"
+    out.to_csv(path, index=False)
+    return path
+
+
+def _trim_outputs(veh, li):
+    from ffad_opt.eom import build_model, layout_of
+
+    m = build_model(veh)
+    y = np.asarray(m.g(li.trim.x, li.trim.u, veh.vector()), float).ravel()
+    names = layout_of(veh).output_names
+    return [y[names.index({"theta": "theta_cg", "q": "q_cg"}.get(o, o))] for o in li.model.outputs]
+
+
+@needs_data
+def test_recovers_known_parameters_with_servo_delay_and_filters(tmp_path, capsys):
+    """Simulated with known flap effectiveness, mode-1 stiffness coefficient, servo frequency and
+    delay (servo, delay and both sensor filters active), 5 % white noise: every estimate lies within
+    3.5 of its reported Cramer-Rao standard errors of the truth (white noise: CR is the right error;
+    3.5 sigma over 6 parameters: a false failure below 0.3 %)."""
+    csv = _simulate_record(tmp_path, TRUTH, seed=3)
+    from ffad_opt.vehicle import load_vehicle
+
+    veh = load_vehicle("geri")
+    start = {k: (veh.params[k] if k in veh.params else veh.timing[k]) for k in TRUTH}
+    prob = tmp_path / "fit.toml"
+    prob.write_text(_problem_text(csv, start))
+    rc = main(["identify", "--problem", str(prob), "--json"])
+    d = json.loads(capsys.readouterr().out)
+    assert rc == 0 and d["converged"]
+    est = {p["name"]: p for p in d["parameters"]}
+    for k, v in TRUTH.items():
+        z = (est[k]["estimate"] - v) / est[k]["stderr"]
+        assert abs(z) < 3.5, (k, est[k]["estimate"], v, est[k]["stderr"])
+        assert abs(est[k]["initial"] - v) > 3.5 * est[k]["stderr"], k   # the start was really off
+    # the fit table: R^2 of the simulated output near 1 - noise^2 (5 % noise: R^2 ~ 0.997)
+    for o, q in d["fit_quality"]["outputs"].items():
+        assert q["r2"] > 0.99, (o, q)
+        assert 0 <= q["theil"] < 0.05, (o, q)
+
+
+@needs_data
+def test_real_record_fit_table(capsys):
+    """The raw record, conditioned as the source did, the source's free set: the fit table is in
+    text and JSON; measured values (docs/geri.md): r2_mean 0.609, q 0.723; at the start values
+    0.430.  Asserted loosely (0.02) against the documented values (BLAS and iteration order may
+    move the last digits)."""
+    rc = main(["identify", "--problem", str(RAW_PROBLEM), "--json"])
+    d = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    fq = d["fit_quality"]
+    assert fq["output"] == "simulated"
+    assert list(fq["outputs"]) == ["q", "accel_cb_fwd", "accel_cb_aft", "accel_lwing_fwd", "accel_lwing_aft",
+                                   "accel_rwing_fwd", "accel_rwing_aft"]
+    assert abs(fq["r2_mean"] - 0.609) < 0.02
+    assert abs(fq["outputs"]["q"]["r2"] - 0.723) < 0.02
+    assert abs(fq["start"]["r2_mean"] - 0.430) < 0.02
+    assert fq["r2_mean"] == pytest.approx(np.mean([v["r2"] for v in fq["outputs"].values()]), abs=1e-12)
+    assert d["vehicle"] == "geri" and d["surface_columns"] == "commands"
+
+
+def test_fit_quality_values():
+    """R^2 and Theil U against hand values: z = [1, 2, 3], y = [1, 2, 4]: SSE 1, SST 2 -> R^2 0.5;
+    U = sqrt(1/3) / (sqrt(14/3) + sqrt(21/3))."""
+    from ffad_opt.identify.fit_quality import r_squared, theil_u
+
+    assert r_squared([1, 2, 3], [1, 2, 4]) == pytest.approx(0.5, abs=1e-15)
+    assert theil_u([1, 2, 3], [1, 2, 4]) == pytest.approx(math.sqrt(1 / 3) / (math.sqrt(14 / 3) + math.sqrt(7)),
+                                                          rel=1e-14)
+
+
+def test_delayed_input_is_an_exact_shift_and_its_derivative():
+    """A delay of two samples shifts a sampled input by two samples (first sample held); the
+    derivative with respect to the delay is minus the slope (checked by central differences)."""
+    from ffad_opt.identify.linear_simulator import delayed
+
+    u = np.sin(np.arange(50) * 0.3)
+    v, _ = delayed(u, 0.01, 0.02)
+    assert np.array_equal(v[2:], u[:-2]) and np.all(v[:2] == u[0])
+    tau, h = 0.0137, 1e-7
+    v1, dv = delayed(u, 0.01, tau)
+    num = (delayed(u, 0.01, tau + h)[0] - delayed(u, 0.01, tau - h)[0]) / (2 * h)
+    assert np.allclose(dv[3:], num[3:], atol=1e-6)
+
+
+@needs_data
+@pytest.mark.parametrize("edit, message", [
+    ({"fixed": {"input_delay_delta_mid_s": -0.01}}, "input_delay_delta_mid_s = -0.01 must be non-negative"),
+    ({"accel_unit": "ft/s^2"}, "is named in m/s^2 but declared 'ft/s^2'"),
+])
+def test_bad_input_one_line_exit_2(tmp_path, capsys, edit, message):
+    """A negative delay and a record declared in the wrong units: one line, exit 2."""
+    fixed = edit.get("fixed")
+    prob = tmp_path / "bad.toml"
+    prob.write_text(_problem_text(RAW, {"CL_delta_mid": 0.759}, fixed=fixed, accel_unit=edit.get("accel_unit", "m/s^2")))
+    rc = main(["identify", "--problem", str(prob)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2
+    assert len(err.splitlines()) == 1 and message in err, err
+
+
+@needs_data
+def test_record_in_wrong_units_exit_2(tmp_path, capsys):
+    """Accelerometers in g in a column named m/s^2 (mean about -1 instead of -9.8): one line, exit 2."""
+    import pandas as pd
+
+    raw = pd.read_csv(RAW)
+    for c in COLUMNS.values():
+        if c.startswith("accel"):
+            raw[c] = raw[c] / 9.80665
+    csv = tmp_path / "in_g.csv"
+    raw.to_csv(csv, index=False)
+    prob = tmp_path / "g.toml"
+    prob.write_text(_problem_text(csv, {"CL_delta_mid": 0.759}))
+    rc = main(["identify", "--problem", str(prob)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1
+    assert "a vertical accelerometer in level flight reads about -32.17 ft/s^2" in err and "m/s^2" in err, err
