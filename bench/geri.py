@@ -1,15 +1,17 @@
 """Geri (UMN mAEWing1) identified from its real flight record, and its body-freedom flutter speed.
 
-Runs ``ffad-opt identify --problem problems/geri/raw-source-conditioning.toml --json`` (the raw
-record, SI, conditioned as the source conditioned it: band-pass 0.5-74 Hz order 5 zero-phase,
-linear detrend, 5 % cosine taper per end; servo, 25 ms delay and sensor filters in the model;
-the source's free set) and ``ffad-opt flutter-boundary --vehicle geri --identified ID.json
+Runs ``ffad-opt identify --problem problems/geri/raw-mode1.toml --json`` (the raw record, SI,
+conditioned as the source conditioned it: band-pass 0.5-74 Hz order 5 zero-phase, linear
+detrend, 5 % cosine taper per end; servo, 25 ms delay and sensor filters in the model; free: the
+flap effectiveness and the mode-1 coefficients) and ``ffad-opt flutter-boundary --vehicle geri --identified ID.json
 --altitudes-ft 1000`` (the record's altitude), and prints
 
     <output>: R2 X  Theil U  (one line per fitted output: q and the six accelerometers)
     identify_s: X (identification time after the build; build_s: the model build)
     start_bff_ktas: X (the start-coefficient vehicle)
     identified_bff_ktas: X [LO, HI]   (95 % delta-method interval of the identified vehicle)
+    source_set_r2_mean / source_set_bff_ktas: the same with the source's free set
+                                      (problems/geri/raw-source-conditioning.toml)
     r2_mean: X
 
 The body-freedom-flutter branch is the crossing whose genesis is the first symmetric elastic
@@ -28,7 +30,8 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
-PROBLEM = ROOT / "problems" / "geri" / "raw-source-conditioning.toml"
+PROBLEM = ROOT / "problems" / "geri" / "raw-mode1.toml"
+SOURCE_SET = ROOT / "problems" / "geri" / "raw-source-conditioning.toml"
 ALT_FT = 1000.0   # facts.json flight_condition.altitude_ft_assumed_by_source
 
 
@@ -41,7 +44,8 @@ def _run(argv, env):
 
 
 def _bff(points):
-    sym = [p for p in points if p.get("genesis_mode") in ("eta1", "short_period", "short-period")]
+    sym = [p for p in points if p.get("genesis_mode") in ("eta1", "short_period", "short-period")
+           and p.get("frequency_radps", 0.0) > 1.0]     # oscillatory (not a static crossing)
     if sym:
         return min(sym, key=lambda p: p["speed_ktas"]), ""
     if points:
@@ -55,6 +59,16 @@ def main(argv=None) -> int:
     env = {**os.environ, "OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
     extra = argv
     with tempfile.TemporaryDirectory() as tmp:
+        sj = Path(tmp) / "geri_source_set.json"
+        ds = _run(["identify", "--problem", str(SOURCE_SET), "--json"], env)
+        sj.write_text(json.dumps(ds))
+        fs2 = _run(["flutter-boundary", "--vehicle", "geri", "--identified", str(sj), "--altitudes-ft",
+                    f"{ALT_FT:g}", "--json", "--accept-unconverged"], env)
+        ps, notes = _bff(fs2["points"])
+        print(f"source_set_r2_mean: {ds['fit_quality']['r2_mean']:.4f} (identify_s {ds['identify_s']:.2f}, "
+              f"{ds['iterations']} iterations)")
+        print(f"source_set_bff_ktas: {ps['speed_ktas']:.2f} [{ps['speed_ktas_interval'][0]:.2f}, "
+              f"{ps['speed_ktas_interval'][1]:.2f}]{notes}" if ps else f"source_set_bff_ktas: none{notes}")
         idj = Path(tmp) / "geri_id.json"
         d = _run(["identify", "--problem", str(PROBLEM), "--json", *extra], env)
         idj.write_text(json.dumps(d))
