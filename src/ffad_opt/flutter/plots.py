@@ -27,6 +27,18 @@ NAMES = {"eta1": "1st bending (eta1)", "eta2": "1st torsion (eta2)", "eta3": "2n
          "short-period": "short period", "phugoid": "phugoid"}
 
 
+_FFAD_NAMES = NAMES
+
+
+def _names(solver) -> dict:
+    """Legend names: the FFAD's (:data:`NAMES`) for a vehicle whose mode names are the FFAD's,
+    otherwise ``"<the vehicle's mode name> (eta<i>)"`` (a family member such as Geri)."""
+    bn = getattr(getattr(solver, "fm", None), "branch_names", None)
+    if not bn or all(NAMES.get(k, "").startswith(v) for k, v in bn.items() if k in NAMES):
+        return NAMES
+    return {**{k: (f"{v} ({k})" if k.startswith("eta") else v) for k, v in bn.items()}}
+
+
 def _plt():
     import matplotlib
 
@@ -69,7 +81,8 @@ def _branches(sw):
     return keep
 
 
-def vgf_plot(sw, result, directory: Path, stem: str = "flutter-vgf", writer=None) -> list[Path]:
+def vgf_plot(sw, result, directory: Path, stem: str = "flutter-vgf", writer=None, names=None) -> list[Path]:
+    NAMES = names or _FFAD_NAMES  # noqa: N806 (legend names of this vehicle)
     plt = _plt()
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7.5, 7.5), sharex=True)
     kt = sw.speeds * FPS_TO_KT
@@ -129,7 +142,8 @@ def vgf_plot(sw, result, directory: Path, stem: str = "flutter-vgf", writer=None
 
 
 def root_locus_plot(sw, result, directory: Path, stem: str = "flutter-root-locus", n_dots: int = 7,
-                    writer=None) -> list[Path]:
+                    writer=None, names=None) -> list[Path]:
+    NAMES = names or _FFAD_NAMES  # noqa: N806 (legend names of this vehicle)
     plt = _plt()
     fig, ax = plt.subplots(figsize=(7.5, 7))
     kt = sw.speeds * FPS_TO_KT
@@ -179,9 +193,10 @@ def root_locus_plot(sw, result, directory: Path, stem: str = "flutter-root-locus
 
 
 def boundary_plot(result, directory: Path, stem: str = "flutter-boundary", intervals=None,
-                  writer=None) -> list[Path]:
+                  writer=None, names=None) -> list[Path]:
     """``intervals``: per point of ``result.points`` (``flutter.uncertainty.PointInterval``): the
     delta-method bands are shaded, Monte Carlo quantiles (if any) drawn as dotted lines."""
+    NAMES = names or _FFAD_NAMES  # noqa: N806 (legend names of this vehicle)
     plt = _plt()
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(10, 5.5), sharey=True)
     band = dict(zip(map(id, result.points), intervals)) if intervals is not None else {}
@@ -250,8 +265,9 @@ def write_plots(solver, result, directory, altitude_ft: float | None = None, n_s
         directory.mkdir(parents=True, exist_ok=True)
     h = result.altitudes_ft[0] if altitude_ft is None else float(altitude_ft)
     sw = solver.curves(h, result.speed_range_kt, n=n_speeds)
+    names = _names(solver)
     files = []
-    files += vgf_plot(sw, result, directory, writer=writer)
-    files += root_locus_plot(sw, result, directory, writer=writer)
-    files += boundary_plot(result, directory, intervals=intervals, writer=writer)
+    files += vgf_plot(sw, result, directory, writer=writer, names=names)
+    files += root_locus_plot(sw, result, directory, writer=writer, names=names)
+    files += boundary_plot(result, directory, intervals=intervals, writer=writer, names=names)
     return files
