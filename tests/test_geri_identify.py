@@ -236,3 +236,55 @@ def test_record_in_wrong_units_exit_2(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
     assert "a vertical accelerometer in level flight reads about -32.17 ft/s^2" in err and "m/s^2" in err, err
+
+
+@needs_data
+def test_source_conditioning_reproduces_the_source_conditioned_outputs():
+    """The source's setting (band-pass 0.5-74 Hz order 5 zero-phase, linear detrend, 5 % taper per
+    end) on the raw outputs against the source's conditioned file, middle of the record (the taper
+    and filter edges excluded): theta and q correlate above 0.999 (measured 0.9997, 0.9996; the
+    accelerometers less, docs/geri.md), the amplitude within 2 % (measured ratio 0.999, 0.990)."""
+    import pandas as pd
+
+    from ffad_opt.identify.conditioning import condition, parse_conditioning
+
+    raw = pd.read_csv(RAW)
+    con = pd.read_csv(GERI / "flight_segment_conditioned.csv")
+    cond = parse_conditioning({"bandpass_hz": [0.5, 74.0], "bandpass_order": 5, "detrend": "linear",
+                               "taper_fraction": 0.1}, "test")
+    cols = ["theta_rad", "q_radps"]
+    y = condition(raw[cols].to_numpy(), DT, cond)
+    m = slice(300, len(raw) - 300)
+    for j, c in enumerate(cols):
+        z = con[c].to_numpy()[m]
+        assert np.corrcoef(z, y[m, j])[0, 1] > 0.999, c
+        assert np.std(y[m, j]) / np.std(z) == pytest.approx(1.0, abs=0.02), c
+
+
+@pytest.mark.parametrize("table, message", [
+    ({"bandpass_hz": [5.0, 1.0]}, "need 0 < low < high"),
+    ({"detrend": "quadratic"}, "conditioning.detrend: must be one of none, mean, linear"),
+    ({"taper_fraction": 1.5}, "conditioning.taper_fraction: must be a number in [0, 1]"),
+    ({"window": 3}, "unknown key 'conditioning.window'"),
+])
+def test_conditioning_bad_tables(table, message):
+    from ffad_opt.errors import InputError
+    from ffad_opt.identify.conditioning import parse_conditioning
+
+    with pytest.raises(InputError, match=None) as exc:
+        parse_conditioning(table, "p.toml")
+    assert message in str(exc.value) and "\n" not in str(exc.value)
+
+
+def test_flutter_plot_legends_name_the_vehicles_modes():
+    """Geri's V-g-f legends use its mode names; the FFAD's stay the FFAD's."""
+    from types import SimpleNamespace
+
+    from ffad_opt.flutter.model import branch_names
+    from ffad_opt.flutter.plots import NAMES, _names
+    from ffad_opt.vehicle import load_vehicle
+
+    geri = _names(SimpleNamespace(fm=SimpleNamespace(branch_names=branch_names(load_vehicle("geri")))))
+    assert geri["eta1"] == "FEM mode 7 (eta1)" and geri["eta6"] == "FEM mode 12 (eta6)"
+    ffad = _names(SimpleNamespace(fm=SimpleNamespace(branch_names=branch_names(load_vehicle("ffad")))))
+    assert ffad is NAMES
