@@ -240,11 +240,25 @@ def test_unit_checks_pass_the_shipped_logs():
 
 
 def test_calm_log_with_filter_error_says_why(capsys):
-    """A log simulated without turbulence, --method fem: was a bare Riccati error."""
-    line = _one_line(capsys, "identify", LOG, "--free", "C_Q1_alpha,zeta1,omega1", "--method", "fem")
-    assert line.startswith("ffad-opt identify: error: --method fem: ffad_3000ft_60fps_3211_delta3.csv records no "
-                           "turbulence")
-    assert "gust process noise F12_12 is not identifiable" in line and "use --method oem" in line
+    """A log simulated without turbulence, --method fem: was a bare Riccati error with the random-walk
+    gust state. With the Dryden gust state the fit runs, F12_12 goes to its bound 0, and a note
+    says why and what to use."""
+    code = main(["identify", LOG, "--free", "C_Q1_alpha,zeta1,omega1", "--method", "fem"])
+    out, err = capsys.readouterr()
+    assert code == 0, err
+    assert ("--method fem: the gust process noise F12_12 went to its bound 0 (ffad_3000ft_60fps_3211_delta3.csv "
+            "records no turbulence)") in out + err
+    assert "use --method oem for a calm log" in out + err
+
+
+def test_calm_fem_message_names_the_log():
+    """The Riccati failure of the random-walk form on a calm log is turned into the same advice."""
+    from ffad_opt.flightlog import read_log
+    from ffad_opt.identify.ffad_problem import calm_fem_message
+
+    msg = calm_fem_message([read_log(LOG)], "no stabilizing solution")
+    assert msg.startswith("--method fem: ffad_3000ft_60fps_3211_delta3.csv records no turbulence")
+    assert "F12_12 is not identifiable" in msg and "use --method oem" in msg
 
 
 def test_envelope_notes_altitudes_and_dropped_channels(capsys, tmp_path):

@@ -468,7 +468,8 @@ def test_optimal_trim_honours_fix(capsys):
 ])
 def test_huge_airspeed_one_line(tmp_path, capsys, argv):
     """1e300 ft/s (given, or in every row of a log) is refused as at/above the speed of sound
-    (the model is incompressible) -- it used to overflow V**2 with a traceback."""
+    (the model is incompressible) -- it used to overflow V**2 with a traceback.  In a log the
+    value is refused earlier, as outside the physical range of its channel (naming the column)."""
     lines = LOG.read_text().splitlines()
     head = next(i for i, ln in enumerate(lines) if ln.startswith("time_s"))
     k = lines[head].split(",").index("airspeed_fps")
@@ -478,7 +479,11 @@ def test_huge_airspeed_one_line(tmp_path, capsys, argv):
     (tmp_path / "big.csv").write_text("\n".join(lines[:head + 1] + [",".join(r) for r in rows]) + "\n")
     code, out, err = run(capsys, [a.replace("{tmp}", str(tmp_path)) for a in argv])
     assert code == 2
-    assert "speed of sound" in one_line(err)
+    line = one_line(err)
+    if argv[1].endswith("big.csv"):
+        assert "implausible value 1e+300 in airspeed_fps at sample 1" in line
+    else:
+        assert "speed of sound" in line
     assert not (tmp_path / "x.csv").exists()
 
 

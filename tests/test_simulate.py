@@ -19,7 +19,8 @@ from ffad_opt.simulate import LOG_COLUMNS, NOISE_STD, SimulationDivergedError, S
 
 ROOT = Path(__file__).resolve().parents[1]
 FLIGHTTEST = ROOT / "data" / "flighttest"
-SIDECARS = sorted(FLIGHTTEST.glob("*.json"))
+SIDECARS = sorted(p for p in FLIGHTTEST.glob("*.json")   # simulate's sidecars (not the RAPTRS sample's record)
+                  if not json.loads(p.read_text(encoding="utf-8")).get("format", "").startswith("RAPTRS"))
 
 
 @pytest.fixture(scope="module")

@@ -14,6 +14,10 @@ or one segment per file).  ``--method`` selects the estimation method
 (:mod:`ffad_opt.identify.methods`); every result has Cramer-Rao and colour-corrected
 standard errors and residual diagnostics (:mod:`ffad_opt.identify.diagnostics`);
 ``--residuals-out`` writes time, measured, model and residual per output as CSV.
+
+Size: ~580 lines, one concept (the identify command): its arguments, the two data paths (FFAD
+logs, problem-file records) and their reports share the option checks and the writer; the
+estimation is in :mod:`ffad_opt.identify`, the report text in :mod:`ffad_opt.identify.report`.
 """
 from __future__ import annotations
 

@@ -9,6 +9,10 @@ model's internal unit system (ft, ft/s, rad, rad/s, ft/s^2, lbf, s) and returns 
 columns back.  Every problem with a file is a :class:`~ffad_opt.errors.FlightLogError` whose
 one-line message names the file, the column and the row: "data row N" counts data rows from 1
 (the first row after the header), "line L" is the 1-based line number in the file.
+
+Size: ~570 lines, one concept (what a valid log is): the channel tables, the unit parsing, the
+physical ranges and unit-slip checks all validate the same :class:`FlightLog`; reading and
+writing files are :mod:`.reader` and :mod:`.writer`.
 """
 from __future__ import annotations
 

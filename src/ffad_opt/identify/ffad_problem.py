@@ -293,6 +293,16 @@ def calm_fem_message(logs, exc) -> str:
             "use --method oem for a calm log")
 
 
+def calm_fem_note(logs) -> str:
+    """The note of a filter-error fit whose gust process noise went to its bound 0: the logs
+    show no turbulence, so the filter gain is zero and the estimate is output error's."""
+    calm = [str(lg.source.name if lg.source is not None else f"log {i + 1}") for i, lg in enumerate(logs)
+            if lg.source is not None and "turbulence" not in lg.metadata and "generator" in lg.metadata]
+    which = f" ({', '.join(calm)} record{'' if len(calm) > 1 else 's'} no turbulence)" if calm else ""
+    return (f"--method fem: the gust process noise F12_12 went to its bound 0{which}: no turbulence is seen, the "
+            "filter gain is zero and this is the output-error estimate; use --method oem for a calm log")
+
+
 def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[str] | None = None,
                        weights: dict | None = None, bounds: dict | None = None, start: dict | None = None,
                        fixed: dict | None = None, estimate_x0: Sequence[str] = ("V", "h"),
@@ -468,5 +478,9 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
             if method != "fem" or "Riccati" not in str(exc):
                 raise
             raise IdentificationError(calm_fem_message(logs, exc)) from None
+        from .ffad_noise import GUST_NOISE
+
+        if method == "fem" and GUST_NOISE in res.names and res.values[res.names.index(GUST_NOISE)] == 0.0:
+            notes.append(calm_fem_note(logs))
     return FFADLogsIdentification(res, tuple(data), names, int(nsub), build_s, prob, st, compiled, tuple(notes),
                                   gust, float(scale_ft) if scale_ft is not None else None)
