@@ -278,5 +278,10 @@ def run_spec(spec, model, shared=None, *, start=None, jit: bool = False, **engin
     kw.update(engine_kw)
     st = dict(spec.start)
     st.update(start or {})
-    res = run_method(spec.method, prob, st, spec.method_options.get(spec.method, {}), **kw)
+    try:
+        res = run_method(spec.method, prob, st, spec.method_options.get(spec.method, {}), **kw)
+    except InputError as exc:   # a bad entry of the method's table: name the problem file
+        if not str(exc).startswith(f"[{spec.method}]"):
+            raise
+        raise InputError(f"{spec.path}: {exc}") from None
     return res, t
