@@ -53,7 +53,7 @@ from ffad_opt.errors import InputError
 __all__ = ["GROUPS", "PADE_TOL_RAD", "MAX_PADE_ORDER", "UNITS", "timing_names", "unit_of", "check_values",
            "split_overrides", "pade_poles", "pade_order", "pade_phase_error", "Element", "Plan", "plan",
            "augment", "steady_state", "Augmented", "free_start", "free_bounds", "sensor_groups",
-           "TimedModel", "timed_model", "describe", "SIM_PADE_TOL_RAD", "STEP_OMEGA_H"]
+           "TimedModel", "timed_model", "describe", "SIM_PADE_TOL_RAD", "STEP_OMEGA_H", "specific_name"]
 
 GROUPS = ("body", "structural")
 """Sensor groups of the output elements."""
@@ -77,6 +77,12 @@ def _specific(shared: str, target: str) -> str:
         if shared.endswith(suffix):
             return f"{shared[:-len(suffix)]}_{target}{suffix}"
     return f"{shared}_{target}"
+
+
+def specific_name(shared: str, target: str) -> str:
+    """The per-surface / per-group form of a shared element name (``input_delay_s``, ``delta_mid``
+    -> ``input_delay_delta_mid_s``)."""
+    return _specific(shared, target)
 
 
 def timing_names(surfaces: Sequence[str], groups: Sequence[str] = GROUPS) -> tuple[str, ...]:

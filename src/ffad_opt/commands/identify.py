@@ -15,8 +15,13 @@ or one segment per file).  ``--method`` selects the estimation method
 standard errors and residual diagnostics (:mod:`ffad_opt.identify.diagnostics`);
 ``--residuals-out`` writes time, measured, model and residual per output as CSV.
 
-Size: ~580 lines, one concept (the identify command): its arguments, the two data paths (FFAD
-logs, problem-file records) and their reports share the option checks and the writer; the
+With a problem file of model ``"vehicle-linear"`` (``problems/geri/*.toml``) the record is fitted
+by the linear model of a family vehicle with its timing elements
+(:mod:`ffad_opt.identify.vehicle_linear`), and the report adds R^2 and Theil's U of the
+simulated output per channel.
+
+Size: ~650 lines, one concept (the identify command): its arguments, the three data paths (FFAD
+logs, problem-file records, vehicle-linear records) and their reports share the option checks and the writer; the
 estimation is in :mod:`ffad_opt.identify`, the report text in :mod:`ffad_opt.identify.report`.
 """
 from __future__ import annotations

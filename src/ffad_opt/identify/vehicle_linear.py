@@ -170,12 +170,6 @@ class TimedLinear:
         return [float(np.asarray(p, float)[k]) for _, k in self.delays]
 
 
-def _specific_name(shared: str, target: str) -> str:
-    from ffad_opt.timing import _specific
-
-    return _specific(shared, target)
-
-
 def timed_linear_model(base, values: Mapping[str, float], free, dt: float, commands: bool,
                        bounds: Mapping[str, tuple] | None = None) -> TimedLinear:
     """``base`` (:func:`linear_vehicle_model`) with the timing ``values`` (vehicle file, then the
@@ -205,7 +199,7 @@ def timed_linear_model(base, values: Mapping[str, float], free, dt: float, comma
         values = {k: (0.0 if k in input_names else v) for k, v in values.items()}
     delays = {}
     for sname in surfaces:
-        d = _specific_name("input_delay_s", sname)
+        d = T.specific_name("input_delay_s", sname)
         d = d if d in values or d in free_t else "input_delay_s"
         if values.get(d, 0.0) > 0 or d in free_t:
             delays[sname] = d
