@@ -288,3 +288,113 @@ def test_flutter_plot_legends_name_the_vehicles_modes():
     assert geri["eta1"] == "FEM mode 7 (eta1)" and geri["eta6"] == "FEM mode 12 (eta6)"
     ffad = _names(SimpleNamespace(fm=SimpleNamespace(branch_names=branch_names(load_vehicle("ffad")))))
     assert ffad is NAMES
+
+
+NL_TRUTH = {   # parameters without a static effect (the trim stays the start vehicle's)
+    "Cm_q": -1.2, "C_Q1_etadotV1": -0.9, "input_delay_delta_mid_s": 0.020, "servo_omega_delta_ob_radps": 260.0,
+}
+
+
+@needs_data
+def test_recovers_parameters_from_the_nonlinear_simulator(tmp_path, capsys):
+    """An independent truth: ``ffad-opt simulate --vehicle geri`` (the nonlinear equations, RK4,
+    the delay as a Pade approximant at 1e-4 rad, servo and sensor filters of problems/geri.toml)
+    with a 0.05 deg two-input multisine, known values of Cm_q, C_Q1_etadotV1, the mid-pair delay
+    (20 ms) and the outboard servo frequency (260 rad/s), each 19-25 % from its start value;
+    seeded white noise of 3 % of each output's rms added here.  The vehicle-linear identification
+    from the six accelerometers recovers each to 2.5 % (measured: 0.5, 1.2, 0.4, 0.7 %).
+
+    Not within its Cramer-Rao error (measured z = 2.8, 8.6, 2.7, 2.4): noise-free, the nonlinear
+    log and the vehicle-linear model at the truth differ by 1 - R^2 = 2.5e-5 to 9e-5 per
+    accelerometer with the timing elements on, 4e-6 to 7e-6 with them off (that part is the
+    nonlinearity: it grows with the amplitude squared, 6e-5 at 0.2 deg, 1.5e-3 at 1 deg), so the
+    truth's timing layer (a Pade delay and servo integrated by RK4 at |lambda| h = 0.75) differs
+    from the exact one (delay on the samples, exact discretisation, which matches
+    scipy.signal.lsim to 1e-15: test below) by about 0.5 % of the amplitude.
+    q is not fitted: simulate's ``q_degps`` is the rigid-body rate, while the Geri gyro (README,
+    the vehicle-linear output q) is ``q + sum slope_i etadot_i``."""
+    import pandas as pd
+
+    log = tmp_path / "sim.csv"
+    sets = [a for k, v in NL_TRUTH.items() for a in ("--set", f"{k}={v}")]
+    rc = main(["simulate", "--vehicle", "geri", "--altitude-ft", "1000", "--airspeed-fps", "75.45931758530183",
+               "--maneuver", "multisine", "--surface", "delta_mid,delta_ob", "--amplitude-deg", "0.05",
+               "--duration-s", "10", "--rate-hz", "100", "--structural-sensors", *sets, "--out", str(log)])
+    capsys.readouterr()
+    assert rc == 0
+    f = pd.read_csv(log, comment="#")
+    rng = np.random.default_rng(11)
+    rec = pd.DataFrame({"time_s": f["time_s"], "cmd_mid_deg": f["delta_mid_deg"], "cmd_ob_deg": f["delta_ob_deg"],
+                        "theta_deg": f["theta_deg"]})
+    outs = {"q": "q_degps", **{f"accel_{s}": f"accel_{s}_fps2" for s in
+                               ("cb_fwd", "cb_aft", "lwing_fwd", "lwing_aft", "rwing_fwd", "rwing_aft")}}
+    for o, c in outs.items():
+        y = f[c].to_numpy()
+        rec[c] = y + rng.normal(0.0, 0.03 * float(np.std(y)), len(y))
+    csv = tmp_path / "record.csv"
+    rec.to_csv(csv, index=False)
+    from ffad_opt.vehicle import load_vehicle
+
+    veh = load_vehicle("geri")
+    pars = "\n".join(f'{k} = {{ start = "vehicle" }}' for k in NL_TRUTH)
+    data_out = "\n".join(f'{o} = {{ column = "{c}", unit = "{"deg/s" if o == "q" else "ft/s^2"}" }}'
+                         for o, c in outs.items())
+    prob = tmp_path / "nl.toml"
+    prob.write_text(f'''[problem]
+name = "geri-nonlinear-truth"
+model = "vehicle-linear"
+[reference]
+vehicle = "geri"
+airspeed_fps = 75.45931758530183
+altitude_ft = 1000.0
+record = "absolute"
+surface_columns = "commands"
+[data]
+file = "{csv}"
+root = "absolute"
+format = "csv"
+dt = 0.01
+[data.inputs]
+delta_mid = {{ column = "cmd_mid_deg", unit = "deg" }}
+delta_ob = {{ column = "cmd_ob_deg", unit = "deg" }}
+[data.outputs]
+{data_out}
+[outputs]
+fit = {[o for o in outs if o != "q"]!r}
+[parameters]
+{pars}
+[estimation]
+method = "oem"
+max_iter = 30
+tol = 1e-6
+'''.replace("'", '"'))
+    rc = main(["identify", "--problem", str(prob), "--json"])
+    d = json.loads(capsys.readouterr().out)
+    assert rc == 0 and d["converged"]
+    est = {p["name"]: p for p in d["parameters"]}
+    for k, v in NL_TRUTH.items():
+        start = veh.params[k] if k in veh.params else veh.timing[k]
+        e = est[k]
+        assert abs(e["estimate"] - v) < 0.025 * abs(v), (k, e["estimate"], v, e["stderr"])
+        assert abs(start - v) > 0.15 * abs(v), k      # the start was far off
+
+
+def test_linear_simulator_matches_scipy_lsim():
+    """The exact first-order-hold discretisation of the Geri vehicle-linear model (no timing)
+    against scipy.signal.lsim (linear interpolation of the input, an independent integrator) for
+    two sines from 1 s: agreement to 1e-12 of each output's peak (measured 4e-15)."""
+    from scipy import signal
+
+    from ffad_opt.identify.linear_simulator import build_linear_simulator
+    from ffad_opt.identify.vehicle_linear import linear_vehicle_model, timed_linear_model
+    from ffad_opt.vehicle import load_vehicle
+
+    base, _ = linear_vehicle_model(load_vehicle("geri"), 1000.0, 75.45931758530183)
+    tl = timed_linear_model(base, {}, (), 0.01, True)
+    p = np.array([tl.model.defaults.get(n, 0.0) for n in tl.model.params])
+    t = np.arange(1000) * 0.01
+    U = np.column_stack([np.sin(2 * np.pi * 1.3 * t), np.sin(2 * np.pi * 3.1 * t + 0.4)]) * (t > 1)[:, None] * 0.003
+    Y = build_linear_simulator(tl.model, tl.abcd, 0.01, len(t), (), 0, ()).simulate(np.zeros(tl.model.nx), U, p)
+    A, B, C, D = (np.asarray(m, float) for m in tl.abcd(p))
+    _, Y2, _ = signal.lsim((A, B, C, D), U, t, interp=True)
+    assert np.all(np.max(np.abs(Y - Y2), axis=0) <= 1e-12 * np.max(np.abs(Y2), axis=0))
