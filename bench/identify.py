@@ -148,7 +148,14 @@ def compare(label, prob, ours_fn, theta0, repeat, repeat_baseline, run_baseline=
 def hfb_case(args, ratios):
     from ffad_opt.identify.engine import estimate
     from ffad_opt.identify.oeproblem import setup
-    from ffad_opt.identify.hfb320 import BOOK_START, BOOK_X0, PARAMS, hfb320_model, read_asc
+    from ffad_opt.identify.records import read_asc
+    from ffad_opt.identify.reference_cases import HFB320_X0 as BOOK_X0
+    from ffad_opt.identify.reference_cases import reference_model
+
+    def hfb320_model():
+        return reference_model("hfb320")
+
+    PARAMS, BOOK_START = hfb320_model().params, dict(hfb320_model().defaults)
     from ffad_opt.identify.simulator import build_simulator
 
     path = hfb_file()

@@ -85,7 +85,14 @@ def hfb320(args, ratios):
     from ffad_opt.identify.diagnostics import residual_diagnostics
     from ffad_opt.identify.engine import estimate
     from ffad_opt.identify.filter_error import fem_setup
-    from ffad_opt.identify.hfb320 import BOOK_START, BOOK_X0, PARAMS, hfb320_model, read_asc
+    from ffad_opt.identify.records import read_asc
+    from ffad_opt.identify.reference_cases import HFB320_X0 as BOOK_X0
+    from ffad_opt.identify.reference_cases import reference_model
+
+    def hfb320_model():
+        return reference_model("hfb320")
+
+    PARAMS, BOOK_START = hfb320_model().params, dict(hfb320_model().defaults)
 
     path = shared() / "hfb320" / "hfb320_1_10.asc"
     if not path.is_file():
@@ -126,7 +133,13 @@ def hfb320(args, ratios):
 
 def unstable(args, ratios):
     from ffad_opt.identify.filter_error import fem_setup
-    from ffad_opt.identify.fvsysid import UNSTABLE_S, UNSTABLE_START, read_unstable_asc, unstable_aircraft_model
+    from ffad_opt.identify.records import read_unstable_asc
+    from ffad_opt.identify.reference_cases import UNSTABLE_S, reference_model
+
+    def unstable_aircraft_model():
+        return reference_model("unstable-aircraft")
+
+    UNSTABLE_START = dict(unstable_aircraft_model().defaults)
     from ffad_opt.identify.oeproblem import setup
     from ffad_opt.identify.stabilized import stabilized_problem
     from ffad_opt.identify.engine import estimate_problem

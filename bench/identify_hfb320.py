@@ -47,7 +47,14 @@ from scipy.optimize import least_squares  # noqa: E402
 from ffad_opt.identify.engine import estimate, multistart
 from ffad_opt.identify.oeproblem import setup
 from ffad_opt.identify.equation_error import robust_estimate
-from ffad_opt.identify.hfb320 import BOOK_START, BOOK_X0, PARAMS, hfb320_model, read_asc
+from ffad_opt.identify.records import read_asc
+from ffad_opt.identify.reference_cases import HFB320_X0 as BOOK_X0
+from ffad_opt.identify.reference_cases import reference_model
+
+def hfb320_model():
+    return reference_model("hfb320")
+
+PARAMS, BOOK_START = hfb320_model().params, dict(hfb320_model().defaults)
 from ffad_opt.identify.simulator import build_simulator
 
 

@@ -21,7 +21,21 @@ from ffad_opt.identify.diagnostics import residual_diagnostics
 from ffad_opt.identify.engine import estimate
 from ffad_opt.identify.filter_error import estimate_fem, fem_setup, noise_name
 from ffad_opt.identify.filter_recursion import build_filter_record
-from ffad_opt.identify.hfb320 import BOOK_START, BOOK_X0, PARAMS, hfb320_model, read_asc
+from ffad_opt.identify.records import read_asc, read_unstable_asc
+from ffad_opt.identify.reference_cases import HFB320_X0 as BOOK_X0
+from ffad_opt.identify.reference_cases import UNSTABLE_S, reference_model
+
+
+def hfb320_model():
+    return reference_model("hfb320")
+
+
+def unstable_aircraft_model():
+    return reference_model("unstable-aircraft")
+
+
+PARAMS, BOOK_START = hfb320_model().params, dict(hfb320_model().defaults)
+UNSTABLE_START, UNSTABLE_U0 = dict(unstable_aircraft_model().defaults), unstable_aircraft_model().constants["u0"]
 from ffad_opt.identify.riccati import gain_derivatives, steady_state_gain
 from ffad_opt.identify.sensitivity import rk4_step
 from ffad_opt.identify.simulator import build_simulator
@@ -370,7 +384,6 @@ def _plant_eigs(res, u0):
 
 @pytest.fixture(scope="module")
 def uac():
-    from ffad_opt.identify.fvsysid import UNSTABLE_START, read_unstable_asc, unstable_aircraft_model
 
     rec = read_unstable_asc(UAC)
     m = unstable_aircraft_model()
@@ -382,7 +395,6 @@ def uac():
 def test_stabilized_sensitivities_are_exact(uac):
     """dx_k <- dx_k - S dy_k: the stabilized sensitivities against central differences of
     the stabilized simulation (1e-6 relative)."""
-    from ffad_opt.identify.fvsysid import UNSTABLE_S
 
     rec, m, start, fixed = uac
     sim = stabilized_simulator(m, rec.t, rec.y, UNSTABLE_S, wrt=UAC_FREE, n_extra=1)
@@ -411,7 +423,6 @@ def test_stabilized_and_filter_error_find_the_unstable_plant(uac):
     noise (F11 = F22 = 5e-6) both identify an unstable short period (real eigenvalue ~ +0.69
     1/s) and agree with each other within 0.2 % (the record is nearly noise-free: their
     Cramer-Rao errors, 0.01-0.02 %, are far below the difference of the two estimators)."""
-    from ffad_opt.identify.fvsysid import UNSTABLE_S, UNSTABLE_U0
 
     rec, m, start, fixed = uac
     x0 = {"w": 0.0, "q": 0.0}
@@ -429,7 +440,6 @@ def test_stabilized_and_filter_error_find_the_unstable_plant(uac):
 
 
 def test_gain_matrix_forms():
-    from ffad_opt.identify.fvsysid import UNSTABLE_S, unstable_aircraft_model
 
     m = unstable_aircraft_model()
     S = gain_matrix(m, {"w": {"w": 0.05}}, ("az", "w", "q"))
@@ -464,7 +474,6 @@ def test_unstable_aircraft_problem_file_runs_stabilized_and_fem(uac):
     TC9's S) and fem ([fem] F11 = F22 = 5e-6 fixed) gives the direct estimates."""
     import dataclasses
 
-    from ffad_opt.identify.fvsysid import UNSTABLE_S
     from ffad_opt.identify.problem import load_problem, run_problem
 
     rec, m, start, fixed = uac

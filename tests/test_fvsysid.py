@@ -16,28 +16,44 @@ import pytest
 
 from ffad_opt.errors import FlightLogError, InputError
 from ffad_opt.identify.engine import estimate
-from ffad_opt.identify.fvsysid import (
-    DEG,
-    LATERAL_PR_PARAMS,
-    TC1_START,
-    UNSTABLE_START,
-    UNSTABLE_TRUTH,
-    UNSTABLE_U0,
-    Signal,
-    attas_lateral_model,
-    attas_lateral_pr_model,
-    closed_loop_record,
-    extract_signals,
-    read_mat,
-    read_unstable_asc,
-    signal_from_spec,
-    unstable_aircraft_model,
-)
+from ffad_opt.identify.records import Signal, extract_signals, read_mat, read_unstable_asc, signal_from_spec
+from ffad_opt.identify.reference_cases import DEG, UNSTABLE_TRUTH, closed_loop_record, reference_model
 from ffad_opt.identify.multiple_shooting import estimate_multiple_shooting, run_multiple_shooting
 from ffad_opt.identify.oeproblem import setup, start_vector
 from ffad_opt.identify.segments import Segment, build_segmented
 from ffad_opt.identify.simulator import build_simulator
 from ffad_opt.identify.stability import eigenvalues, root_check, stability_warnings
+
+# the README's parameter tables (the models are the data files problems/models/*.toml; these
+# literals check those files against the README)
+TC11_START = {"Z0": -2.52504e-3, "Zalpha": -0.213832, "Zq": 0.0278189, "Zde": 0.166147,
+              "M0": 0.271618, "Malpha": -2.73646, "Mq": -1.08034, "Mde": -3.18940}
+UNSTABLE_START = {"Zw": -1.22871, "Zq": -1.4768, "Zde": -4.20491, "Mw": 0.116197, "Mq": -2.7067, "Mde": -18.7718}
+UNSTABLE_U0 = 44.5695
+TC1_START = {"Lp": -3.53744, "Lr": 0.475534, "Lda": -4.93279, "Ldr": 0.73334, "Lbeta": -4.34076,
+             "Np": -0.086939, "Nr": -0.169526, "Nda": -0.192049, "Ndr": -0.74855, "Nbeta": 1.55155,
+             "Yp": 0.0364, "Yr": 2.130, "Yda": 0.740, "Ydr": 2.279, "Ybeta": -5.193,
+             "BX1": 0.02, "BX2": 0.02, "BY1": 0.02, "BY2": 0.02, "BY3": 0.02, "BY4": 0.02, "BY5": 0.02}
+LATERAL_PR_PARAMS = ("Lp", "Lr", "Ldla", "Ldlr", "Lbeta", "L0", "Np", "Nr", "Ndla", "Ndlr", "Nbeta", "N0")
+TC3_START = {"Lp": -3.53744, "Lr": 0.675534, "Ldla": -4.93279, "Ldlr": 0.73334, "Lbeta": -4.34076,
+             "L0": 0.00650204, "Np": -0.086939, "Nr": -0.169526, "Ndla": -0.192049,
+             "Ndlr": -0.74855, "Nbeta": 2.05155, "N0": 0.0198767}
+
+
+def attas_short_period_model():
+    return reference_model("attas-short-period")
+
+
+def attas_lateral_model():
+    return reference_model("attas-lateral")
+
+
+def attas_lateral_pr_model():
+    return reference_model("attas-lateral-pr")
+
+
+def unstable_aircraft_model(u0=None):
+    return reference_model("unstable-aircraft", None if u0 is None else {"u0": u0})
 from ffad_opt.identify.statistics import normal_equations
 
 
@@ -462,8 +478,6 @@ def test_tc11_two_segments_one_optimum_from_perturbed_starts(setup_, cost):
     perturbed by up to +-30 % (seed 0) all reach the same det(R) within 1e-6 relative (tol 1e-8),
     multiple shooting reaches it too (1e-6), and the values are those measured when this
     case was set up (4 digits; docs/identification.md)."""
-    from ffad_opt.identify.fvsysid import TC11_START, attas_short_period_model
-
     model = attas_short_period_model()
     prob = build_segmented(model, _segments(("fAttasElv1", "fAttasElv2"), ("alpha", "q"), setup_),
                            tuple(TC11_START))
@@ -480,8 +494,6 @@ def test_tc11_two_segments_one_optimum_from_perturbed_starts(setup_, cost):
 def test_tc3_two_segments_one_optimum_from_perturbed_starts():
     """TC3 (two 1502-sample segments, each from its own first sample, 12 parameters): the
     README start and three +-30 % perturbed starts (seed 0) reach one det(R) within 1e-6."""
-    from ffad_opt.identify.fvsysid import TC3_START
-
     model = attas_lateral_pr_model()
     prob = build_segmented(model, _segments(("fAttasAilRud1", "fAttasAilRud2"), ("p", "r"), "first-sample"),
                            LATERAL_PR_PARAMS)

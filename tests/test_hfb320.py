@@ -16,15 +16,23 @@ from ffad_opt.errors import FlightLogError, IdentificationError, InputError
 from ffad_opt.identify.engine import estimate, evaluate_cost, multistart
 from ffad_opt.identify.oeproblem import setup
 from ffad_opt.identify.equation_error import equation_error_start, regress, robust_estimate
-from ffad_opt.identify.hfb320 import (
-    BOOK_START,
-    BOOK_X0,
-    CONSTANTS,
-    OUTPUTS,
-    PARAMS,
-    hfb320_model,
-    read_asc,
-)
+from ffad_opt.identify.records import read_asc
+from ffad_opt.identify.reference_cases import HFB320_X0 as BOOK_X0
+from ffad_opt.identify.reference_cases import reference_model
+
+# the book's test case 4 as printed (the model is the data file problems/models/hfb320.toml;
+# these literals check that file against the book)
+CONSTANTS = {"g": 9.80665, "S_by_m": 4.0280e-3, "Sc_by_Iy": 8.0027e-4, "FEIYLT": -7.0153e-6, "V0": 104.67,
+             "m": 7472.0, "sigma_T": 0.0524, "rho": 0.7920, "cbarH": 1.215}
+OUTPUTS = ("V", "alpha", "theta", "q", "qdot", "ax", "az")
+PARAMS = ("CD0", "CDV", "CDalpha", "CL0", "CLV", "CLalpha", "Cm0", "CmV", "Cmalpha", "Cmq", "Cmde")
+BOOK_START = {"CD0": 0.00567516, "CDV": 0.00772612, "CDalpha": 0.674256, "CL0": -0.318267, "CLV": 0.260317,
+              "CLalpha": 5.37576, "Cm0": 0.0498218, "CmV": 0.0189182, "Cmalpha": -0.498586, "Cmq": -25.8439,
+              "Cmde": -0.990687}
+
+
+def hfb320_model(constants=None):
+    return reference_model("hfb320", constants)
 from ffad_opt.identify.simulator import build_simulator
 from ffad_opt.identify.problem import load_problem, problems_dir, run_problem
 
@@ -343,16 +351,18 @@ def test_problem_file_validation(tmp_path):
 
 
 def test_problem_unknown_model_and_parameter(tmp_path):
-    p = _edit(tmp_path, 'model = "hfb320"', 'model = "ffad"')
-    with pytest.raises(InputError, match="unknown model 'ffad'"):
+    p = _edit(tmp_path, 'model = "hfb320"', 'model = "nosuchmodel"')
+    with pytest.raises(InputError, match="unknown model 'nosuchmodel'; known: .*attas-short-period.*ffad.*hfb320"):
         run_problem(p)
-    if not DATA.is_file():
-        pytest.skip("needs the record")
+    p = _edit(tmp_path, 'model = "hfb320"', 'model = "ffad"')
+    with pytest.raises(InputError, match="model 'ffad' is the aeroelastic vehicle family"):
+        run_problem(p)
+    # a parameter the model file does not have: refused when the problem file is read
     p = _edit(tmp_path, "CD0     = {", "CDzero  = {")
     p2 = tmp_path / "q.toml"
     p2.write_text(p.read_text())
-    with pytest.raises(IdentificationError, match=r"'CDzero'.*valid: CD0"):
-        run_problem(p2, shared=SHARED)
+    with pytest.raises(InputError, match=r"parameters\.CDzero: model 'hfb320' has no parameter 'CDzero'; its parameters: CD0, CDV"):
+        load_problem(p2)
 
 
 def test_problem_data_relative_to_file(tmp_path):

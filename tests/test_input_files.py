@@ -64,7 +64,10 @@ Mde = {{ start = -3.0 }}
 
 def signals(n: int, amp: float, seed: int) -> np.ndarray:
     """Columns time, delta_e, alpha, q of the ATTAS short-period model with TRUE (3-2-1-1, noise)."""
-    from ffad_opt.identify.fvsysid import attas_short_period_model
+    from ffad_opt.identify.reference_cases import reference_model
+
+    def attas_short_period_model():
+        return reference_model("attas-short-period")
     from ffad_opt.identify.simulator import build_simulator
 
     model = attas_short_period_model()

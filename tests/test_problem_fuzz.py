@@ -68,7 +68,10 @@ tol = 1e-4
 
 
 def _record() -> np.ndarray:
-    from ffad_opt.identify.fvsysid import attas_short_period_model
+    from ffad_opt.identify.reference_cases import reference_model
+
+    def attas_short_period_model():
+        return reference_model("attas-short-period")
     from ffad_opt.identify.simulator import build_simulator
 
     model = attas_short_period_model()

@@ -6,7 +6,11 @@ import numpy as np
 import pytest
 
 from ffad_opt.errors import FlightLogError, IdentificationError, InputError
-from ffad_opt.identify.fvsysid import attas_short_period_model
+from ffad_opt.identify.reference_cases import reference_model
+
+
+def attas_short_period_model():
+    return reference_model("attas-short-period")
 from ffad_opt.identify.problem import load_problem, run_problem
 from ffad_opt.identify.problem_options import apply_overrides, identify_problem
 from ffad_opt.identify.simulator import build_simulator

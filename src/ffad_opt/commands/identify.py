@@ -230,17 +230,30 @@ class _NativeStdoutToStderr:
         return False
 
 
+def _vehicle_family(spec) -> bool:
+    """True when the model is identified by the vehicle pipeline: no problem file, or a model
+    name registered as a ``pipeline = "vehicle"`` plug-in (``ffad``, ffad_opt.identify.model_registry)."""
+    if spec is None:
+        return True
+    if spec.model_definition is not None:
+        return False
+    from ffad_opt.identify.model_registry import pipeline_of
+
+    return pipeline_of(spec.model) == "vehicle"
+
+
 def run(args) -> int:
     import sys
 
     _check_args(args)
     spec = _load_spec(args)
     args.log = args.logs[0] if len(args.logs) == 1 else (", ".join(args.logs) or None)
-    if spec is None or spec.model == "ffad":   # problem-file records: problem_segments.load_segments
+    vehicle_family = _vehicle_family(spec)
+    if vehicle_family:   # problem-file records: problem_segments.load_segments
         _check_distinct_logs(args.logs)
     writes = _outputs(args, spec)
     with _NativeStdoutToStderr(bool(args.json)):
-        if spec is None or spec.model == "ffad":
+        if vehicle_family:
             if args.start not in (None, "given"):
                 from ffad_opt.errors import InputError
 
@@ -433,7 +446,7 @@ def _refuse_other_record(path):
 
     p = Path(path)
     if p.suffix.lower() == ".asc":
-        from ffad_opt.identify.hfb320 import read_asc
+        from ffad_opt.identify.records import read_asc
 
         try:
             rec = read_asc(p)

@@ -13,7 +13,12 @@ Modules (one concept each):
 * :mod:`.results` -- :class:`EstimationResult`, :class:`ParameterEstimate`, :class:`MultiStartResult`
 * :mod:`.equation_error` -- regression start values, :func:`robust_estimate`
 * :mod:`.problem` -- problem TOML files: :func:`load_problem`, :func:`run_problem`
-* :mod:`.hfb320` -- the HFB-320 test-case model and ``.asc`` reader
+* :mod:`.model_file`, :mod:`.expressions`, :mod:`.model_units` -- models as data: the ``[model]``
+  table (equations as text, translated to CasADi SX over an ``ast`` allow-list, units checked)
+* :mod:`.model_registry`, :mod:`.vehicle_family` -- ``problem.model`` names: model files and the
+  ``ffad_opt.models`` entry-point plug-ins (the aeroelastic vehicle family is one)
+* :mod:`.records`, :mod:`.reference_cases` -- problem-file flight records (columns, .mat, the
+  HFB-320 ``.asc``); the reference cases' initial states, gains and simulated records
 * :mod:`.ffad` -- the FFAD model, its substepped simulator and :func:`identify_log`
 * :mod:`.ffad_problem` -- :func:`identify_ffad`: an FFAD problem from a log, problem file and options
 * :mod:`.problem_options` -- :func:`identify_problem`: a problem file with overrides, other models
@@ -42,8 +47,11 @@ _EXPORTS = {
     "robust_estimate": "equation_error",
     "load_problem": "problem",
     "run_problem": "problem",
-    "hfb320_model": "hfb320",
-    "read_asc": "hfb320",
+    "read_asc": "records",
+    "load_model_file": "model_file",
+    "parse_model_table": "model_file",
+    "reference_model": "reference_cases",
+    "ModelPlugin": "model_registry",
     "identify_log": "ffad",
     "identify_ffad": "ffad_problem",
     "assemble_ffad_problem": "ffad_problem",

@@ -1,6 +1,8 @@
 """Output-error problem files (TOML): load, validate, run.
 
-A problem file names a model (``model = "hfb320"``; later ``"ffad"``), where the flight
+A problem file names a model (``model = "hfb320"``: a model file ``problems/models/hfb320.toml``,
+a plug-in of the group ``ffad_opt.models`` such as ``"ffad"``; or its own ``[model]`` table of
+equations, :mod:`.model_file`), where the flight
 record is and which columns feed the model inputs and outputs, the parameters with start
 values, free flags and bounds, the initial state, the fitted outputs and weights, and the
 estimator settings.  The schema is model-agnostic: parameter, state, input and output names
@@ -32,6 +34,7 @@ __all__ = [
     "problems_dir",
     "shared_dir",
     "default_model_factories",
+    "problem_model",
     "load_problem_data",
     "run_problem",
 ]
@@ -98,6 +101,9 @@ class OEProblemSpec:
     #: ``[outputs] units = { V = "m/s", ... }`` (optional): the unit of each output in the
     #: record, printed with the residual RMS
     output_units: Mapping[str, str] = field(default_factory=dict)
+    #: the model's equations when they are data: the file's own ``[model]`` table or the model
+    #: file ``problem.model`` names (:class:`~.model_file.ModelDefinition`); None: a plug-in
+    model_definition: Any = None
 
     @property
     def free(self) -> tuple[str, ...]:
@@ -256,12 +262,13 @@ def load_problem(source: str | Path) -> OEProblemSpec:
     from .problem_segments import METHOD_TABLES, parse_method_tables, parse_segments
 
     c.keys(raw, "", ("problem", "data", "initial_state", "parameters", "outputs", "estimation",
-                     "segments") + METHOD_TABLES, ("problem", "data", "parameters"))
+                     "segments", "model") + METHOD_TABLES, ("problem", "data", "parameters"))
 
     pr = raw["problem"]
-    c.keys(pr, "problem", ("name", "model", "description"), ("name", "model"))
+    c.keys(pr, "problem", ("name", "model", "description"), ("name",) if "model" in raw else ("name", "model"))
     name = c.str_(pr["name"], "problem.name")
-    model = c.str_(pr["model"], "problem.model")
+    definition = _model_definition(raw, path, c)
+    model = c.str_(pr["model"], "problem.model") if "model" in pr else definition.name
     description = c.str_(pr.get("description", ""), "problem.description")
 
     d = raw["data"]
@@ -272,7 +279,7 @@ def load_problem(source: str | Path) -> OEProblemSpec:
     def _col(v, key):
         if fmt in ("columns", "mat"):
             if isinstance(v, Mapping) and not key.endswith("time_column"):
-                from .fvsysid import signal_from_spec
+                from .records import signal_from_spec
 
                 return signal_from_spec(v, f"{path}: {key}")
             return c.int_(v, key, 1)
@@ -335,6 +342,8 @@ def load_problem(source: str | Path) -> OEProblemSpec:
         params.append(ParameterSpec(pname, start, free, lo, hi, unit))
     if not any(p.free for p in params) and not est_x0:
         raise c.fail("parameters", "no parameter is free")
+    if definition is not None:
+        _check_against_model(definition, params, path, c)
 
     out = raw.get("outputs", {})
     c.keys(out, "outputs", ("fit", "weights", "bias", "units"))
@@ -398,18 +407,91 @@ def load_problem(source: str | Path) -> OEProblemSpec:
                                    "estimation.input_interpolation", ("mean",)),
         noise_covariance=c.str_(est.get("noise_covariance", "diagonal"),
                                 "estimation.noise_covariance", ("diagonal",)),
+        model_definition=definition,
     )
+
+
+def _model_definition(raw, path: Path, c: _Checker):
+    """The :class:`~.model_file.ModelDefinition` of the file's ``[model]`` table, or of the model
+    file ``problem.model`` names (``NAME.toml`` beside the file, ``problems/models/NAME.toml``);
+    None when the name is not a model file (a plug-in, resolved when the problem runs)."""
+    from .model_file import load_model_file, model_file_path, parse_model_table
+
+    if "model" in raw:
+        defn = parse_model_table(raw["model"], path)
+        named = raw["problem"].get("model") if isinstance(raw["problem"], Mapping) else None
+        if named is not None and named != defn.name:
+            raise c.fail("problem.model", f"{named!r} but the file's [model] table is {defn.name!r} "
+                                          "(leave problem.model out, or give the same name)")
+        return defn
+    named = raw["problem"].get("model") if isinstance(raw["problem"], Mapping) else None
+    if not isinstance(named, str):
+        return None
+    mp = model_file_path(named, path.parent)
+    if mp is None:
+        return None
+    if not mp.is_file():
+        raise c.fail("problem.model", f"model file {mp} not found")
+    return load_model_file(mp)
+
+
+def _check_against_model(defn, params, path: Path, c: _Checker) -> None:
+    """The problem's parameters against the model's: a parameter it does not have (with the
+    closest names), a unit that disagrees, a division by zero at the start values."""
+    import difflib
+
+    from .model_file import check_start_values, parameter_unit_conflict
+
+    for p in params:
+        if p.name not in defn.params:
+            close = difflib.get_close_matches(p.name, list(defn.params), n=3, cutoff=0.5)
+            hint = f"; did you mean {', '.join(close)}?" if close else f"; its parameters: {', '.join(defn.params)}"
+            raise c.fail(f"parameters.{p.name}", f"model {defn.name!r} has no parameter {p.name!r}{hint}")
+        why = parameter_unit_conflict(defn, p.name, p.unit)
+        if why:
+            raise c.fail(f"parameters.{p.name}.unit", why)
+    check_start_values(defn, {p.name: p.start for p in params}, f"{path} [parameters]")
 
 
 # --------------------------------------------------------------------------------------------
 # running
 # --------------------------------------------------------------------------------------------
 def default_model_factories() -> dict[str, Callable[[], Any]]:
-    """Model name -> zero-argument factory returning an ``OutputErrorModel``."""
-    from .fvsysid import MODEL_FACTORIES
-    from .hfb320 import hfb320_model
+    """Model name -> zero-argument factory returning an ``OutputErrorModel``: the built-in model
+    files (``problems/models/``) and the plug-ins of the problem-file pipeline
+    (:mod:`.model_registry`; the vehicle family has its own pipeline and is not listed)."""
+    from .model_file import builtin_model_names, load_model_file
+    from .model_registry import load_plugin, plugin_names
 
-    return {"hfb320": hfb320_model, **MODEL_FACTORIES}
+    out: dict[str, Callable[[], Any]] = {}
+    for name in plugin_names():
+        plugin = load_plugin(name)
+        if plugin is not None and plugin.pipeline == "problem":
+            out[name] = plugin.build
+    for name in builtin_model_names():   # a built-in model file wins over a plug-in of its name
+        out[name] = (lambda n: lambda: load_model_file(n).build())(name)
+    return out
+
+
+def problem_model(spec: OEProblemSpec, factories: Mapping[str, Callable[[], Any]] | None = None):
+    """The ``OutputErrorModel`` of ``spec``: ``factories`` (by name) first, then its model
+    definition (``[model]`` table or model file), then the plug-ins; InputError naming the known
+    models when there is none."""
+    if factories and spec.model in factories:
+        return factories[spec.model]()
+    if spec.model_definition is not None:
+        return spec.model_definition.build()
+    from .model_registry import known_model_names, load_plugin
+
+    plugin = load_plugin(spec.model)
+    if plugin is None or plugin.pipeline != "problem":
+        what = ("is the aeroelastic vehicle family, identified from its flight logs (ffad-opt identify LOG.csv)"
+                if plugin is not None else None)
+        if what is None:
+            raise InputError(f"{spec.path}: problem.model: unknown model {spec.model!r}; "
+                             f"known: {', '.join(known_model_names())}")
+        raise InputError(f"{spec.path}: problem.model: model {spec.model!r} {what}")
+    return plugin.build()
 
 
 def run_problem(spec: OEProblemSpec | str | Path, shared: str | Path | None = None,
@@ -429,21 +511,11 @@ def run_problem(spec: OEProblemSpec | str | Path, shared: str | Path | None = No
 
         model = overrides.pop("model", None)
         if model is None:
-            fac = dict(default_model_factories())
-            fac.update(factories or {})
-            if spec.model not in fac:
-                raise InputError(f"{spec.path}: problem.model: unknown model {spec.model!r}; "
-                                 f"known: {', '.join(sorted(fac))}")
-            model = fac[spec.model]()
+            model = problem_model(spec, factories)
         if "method" in overrides:
             overrides["optimizer"] = overrides.pop("method")
         return run_spec(spec, model, shared, **overrides)[0]
-    fac = dict(default_model_factories())
-    fac.update(factories or {})
-    if spec.model not in fac:
-        raise InputError(f"{spec.path}: problem.model: unknown model {spec.model!r}; "
-                         f"known: {', '.join(sorted(fac))}")
-    model = overrides.pop("model", None) or fac[spec.model]()
+    model = overrides.pop("model", None) or problem_model(spec, factories)
     inputs = tuple(spec.data.inputs)
     if set(inputs) != set(model.inputs):
         raise IdentificationError(f"{spec.path}: data.inputs {list(inputs)} must name exactly the model "

@@ -20,7 +20,7 @@ __all__ = ["load_problem_data"]
 
 def load_problem_data(spec: OEProblemSpec, shared: str | Path | None = None):
     """``(t, u, y)`` of the problem's record, columns in ``data.inputs`` / ``outputs.fit`` order."""
-    from .hfb320 import check_time_column, read_table
+    from .records import check_time_column, read_table
 
     path = spec.data_path(shared)
     if path.is_dir():
@@ -28,7 +28,7 @@ def load_problem_data(spec: OEProblemSpec, shared: str | Path | None = None):
     if not path.is_file():
         raise FlightLogError(f"{spec.path}: flight record {path} not found")
     if spec.data.format in ("columns", "mat"):
-        from .fvsysid import column_values, read_mat
+        from .records import column_values, read_mat
 
         if spec.data.format == "mat":
             data = read_mat(path, spec.data.variable)

@@ -15,15 +15,12 @@ __all__ = ["build_problem_model", "check_model_names", "apply_overrides", "multi
 
 
 def build_problem_model(spec):
-    """The :class:`~.model.OutputErrorModel` named by ``spec.model`` (not ``"ffad"``), with the
-    problem file's names checked against it (:func:`check_model_names`)."""
-    from .problem import default_model_factories
+    """The :class:`~.model.OutputErrorModel` of ``spec`` (its ``[model]`` table or model file, or
+    a plug-in of the problem-file pipeline; :func:`~.problem.problem_model`), with the problem
+    file's names checked against it (:func:`check_model_names`)."""
+    from .problem import problem_model
 
-    fac = default_model_factories()
-    if spec.model not in fac:
-        raise InputError(f"{spec.path}: problem.model: unknown model {spec.model!r}; "
-                         f"known: {', '.join(sorted(fac) + ['ffad'])}")
-    model = fac[spec.model]()
+    model = problem_model(spec)
     check_model_names(spec, model)
     return model
 
