@@ -545,10 +545,14 @@ def _run_generic(args, spec):
         info["segments"] = [{"name": nm, "samples": int(n)} for nm, n in zip(res.segment_names, res.lengths)]
     # the problem file's [outputs] units (optional), shown as they are (no conversion)
     out_units = dict(getattr(spec, "output_units", {}))
+    defn = spec.model_definition   # a model as data: its declared units where the problem file has none
+    if defn is not None:
+        out_units = {**{o: u for o, _, u in defn.outputs if u and o in spec.outputs}, **out_units}
     units = {o: (1.0, u, u) for o, u in out_units.items()}
-    # parameter units from the problem file ([parameters] name = {unit = ...}); an initial state
-    # or output bias has the unit of the output of the same name
-    param_units = {p.name: p.unit for p in spec.parameters if p.unit}
+    # parameter units from the problem file ([parameters] name = {unit = ...}), else the model's;
+    # an initial state or output bias has the unit of the output of the same name
+    param_units = {p.name: p.unit or (defn.unit_of(p.name) if defn is not None else "") for p in spec.parameters}
+    param_units = {k: u for k, u in param_units.items() if u}
     param_units.update({f"x0_{o}": u for o, u in out_units.items()})
     param_units.update({f"bias_{o}": u for o, u in out_units.items()})
     return dict(result=res, ms=ms, t=t, info=info, notes=[], units=units, param_units=param_units,

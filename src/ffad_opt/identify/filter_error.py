@@ -250,7 +250,7 @@ def run_fem(base, start: Mapping[str, float] | None = None, options: Mapping | N
     else:
         prob = filter_problem_from(base, noise, noise_free, **settings)
     start = dict(start or {})
-    noise_start = {nm: v for nm, v in prob.start_values(prob.start_vector(None)).items()
+    noise_start = {nm: v for nm, v in prob.start_values(prob.start_vector(start)).items()
                    if nm in all_noise_names(model)}
     return estimate_filter_problem(prob, {**noise_start, **start}, max_iter=max_iter, tol=tol,
                                    optimizer=optimizer)
