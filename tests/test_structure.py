@@ -182,3 +182,13 @@ def test_architecture_names_every_module():
         if f"`{rel}`" not in text and rel not in PENDING_DOC:
             missing.append(rel)
     assert missing == []
+
+
+def test_every_sub_package_has_a_docstring_naming_its_job():
+    """Issue 15: a newcomer finds each room by its docstring (a sentence, not a stub)."""
+    bare = []
+    for init in SRC.rglob("__init__.py"):
+        doc = ast.get_docstring(ast.parse(init.read_text(encoding="utf-8"))) or ""
+        if len(doc.split()) < 5:
+            bare.append(str(init.relative_to(SRC)))
+    assert bare == []

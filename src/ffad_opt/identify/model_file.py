@@ -41,6 +41,7 @@ from . import expressions as ex
 from .model_units import UnitError, format_unit, parse_unit, same_unit
 
 __all__ = ["ModelDefinition", "MODEL_KEYS", "parse_model_table", "load_model_file", "model_file_path",
+           "problem_model_definition", "check_problem_parameters",
            "builtin_model_names", "check_start_values", "parameter_unit_conflict"]
 
 MODEL_KEYS = ("name", "description", "states", "inputs", "parameters", "constants", "variables",
@@ -383,6 +384,47 @@ def parameter_unit_conflict(defn: ModelDefinition, name: str, unit: str) -> str 
     if same_unit(a, b):
         return None
     return f"unit {unit!r} disagrees with the model's {mine!r} ([{format_unit(a)}] vs [{format_unit(b)}])"
+
+
+# --------------------------------------------------------------------------------------------
+# the model of a problem file (problem.py's reader calls these)
+# --------------------------------------------------------------------------------------------
+def problem_model_definition(raw, path: Path, fail):
+    """The :class:`~.model_file.ModelDefinition` of the file's ``[model]`` table, or of the model
+    file ``problem.model`` names (``NAME.toml`` beside the file, ``problems/models/NAME.toml``);
+    None when the name is not a model file (a plug-in, resolved when the problem runs)."""
+    if "model" in raw:
+        defn = parse_model_table(raw["model"], path)
+        named = raw["problem"].get("model") if isinstance(raw.get("problem"), Mapping) else None
+        if named is not None and named != defn.name:
+            raise fail("problem.model", f"{named!r} but the file's [model] table is {defn.name!r} "
+                                          "(leave problem.model out, or give the same name)")
+        return defn
+    named = raw["problem"].get("model") if isinstance(raw.get("problem"), Mapping) else None
+    if not isinstance(named, str):
+        return None
+    mp = model_file_path(named, path.parent)
+    if mp is None:
+        return None
+    if not mp.is_file():
+        raise fail("problem.model", f"model file {mp} not found")
+    return load_model_file(mp)
+
+
+def check_problem_parameters(defn, params, path: Path, fail) -> None:
+    """The problem's parameters against the model's: a parameter it does not have (with the
+    closest names), a unit that disagrees, a division by zero at the start values."""
+    import difflib
+
+    for p in params:
+        if p.name not in defn.params:
+            close = difflib.get_close_matches(p.name, list(defn.params), n=3, cutoff=0.5)
+            hint = f"; did you mean {', '.join(close)}?" if close else f"; its parameters: {', '.join(defn.params)}"
+            raise fail(f"parameters.{p.name}", f"model {defn.name!r} has no parameter {p.name!r}{hint}")
+        why = parameter_unit_conflict(defn, p.name, p.unit)
+        if why:
+            raise fail(f"parameters.{p.name}.unit", why)
+    check_start_values(defn, {p.name: p.start for p in params}, f"{path} [parameters]")
 
 
 # --------------------------------------------------------------------------------------------

@@ -101,8 +101,7 @@ class OEProblemSpec:
     #: ``[outputs] units = { V = "m/s", ... }`` (optional): the unit of each output in the
     #: record, printed with the residual RMS
     output_units: Mapping[str, str] = field(default_factory=dict)
-    #: the model's equations when they are data: the file's own ``[model]`` table or the model
-    #: file ``problem.model`` names (:class:`~.model_file.ModelDefinition`); None: a plug-in
+    #: the model as data (``[model]`` table / model file, :class:`~.model_file.ModelDefinition`); None: a plug-in
     model_definition: Any = None
 
     @property
@@ -267,7 +266,8 @@ def load_problem(source: str | Path) -> OEProblemSpec:
     pr = raw["problem"]
     c.keys(pr, "problem", ("name", "model", "description"), ("name",) if "model" in raw else ("name", "model"))
     name = c.str_(pr["name"], "problem.name")
-    definition = _model_definition(raw, path, c)
+    from .model_file import check_problem_parameters, problem_model_definition
+    definition = problem_model_definition(raw, path, c.fail)
     model = c.str_(pr["model"], "problem.model") if "model" in pr else definition.name
     description = c.str_(pr.get("description", ""), "problem.description")
 
@@ -343,7 +343,7 @@ def load_problem(source: str | Path) -> OEProblemSpec:
     if not any(p.free for p in params) and not est_x0:
         raise c.fail("parameters", "no parameter is free")
     if definition is not None:
-        _check_against_model(definition, params, path, c)
+        check_problem_parameters(definition, params, path, c.fail)
 
     out = raw.get("outputs", {})
     c.keys(out, "outputs", ("fit", "weights", "bias", "units"))
@@ -409,48 +409,6 @@ def load_problem(source: str | Path) -> OEProblemSpec:
                                 "estimation.noise_covariance", ("diagonal",)),
         model_definition=definition,
     )
-
-
-def _model_definition(raw, path: Path, c: _Checker):
-    """The :class:`~.model_file.ModelDefinition` of the file's ``[model]`` table, or of the model
-    file ``problem.model`` names (``NAME.toml`` beside the file, ``problems/models/NAME.toml``);
-    None when the name is not a model file (a plug-in, resolved when the problem runs)."""
-    from .model_file import load_model_file, model_file_path, parse_model_table
-
-    if "model" in raw:
-        defn = parse_model_table(raw["model"], path)
-        named = raw["problem"].get("model") if isinstance(raw["problem"], Mapping) else None
-        if named is not None and named != defn.name:
-            raise c.fail("problem.model", f"{named!r} but the file's [model] table is {defn.name!r} "
-                                          "(leave problem.model out, or give the same name)")
-        return defn
-    named = raw["problem"].get("model") if isinstance(raw["problem"], Mapping) else None
-    if not isinstance(named, str):
-        return None
-    mp = model_file_path(named, path.parent)
-    if mp is None:
-        return None
-    if not mp.is_file():
-        raise c.fail("problem.model", f"model file {mp} not found")
-    return load_model_file(mp)
-
-
-def _check_against_model(defn, params, path: Path, c: _Checker) -> None:
-    """The problem's parameters against the model's: a parameter it does not have (with the
-    closest names), a unit that disagrees, a division by zero at the start values."""
-    import difflib
-
-    from .model_file import check_start_values, parameter_unit_conflict
-
-    for p in params:
-        if p.name not in defn.params:
-            close = difflib.get_close_matches(p.name, list(defn.params), n=3, cutoff=0.5)
-            hint = f"; did you mean {', '.join(close)}?" if close else f"; its parameters: {', '.join(defn.params)}"
-            raise c.fail(f"parameters.{p.name}", f"model {defn.name!r} has no parameter {p.name!r}{hint}")
-        why = parameter_unit_conflict(defn, p.name, p.unit)
-        if why:
-            raise c.fail(f"parameters.{p.name}.unit", why)
-    check_start_values(defn, {p.name: p.start for p in params}, f"{path} [parameters]")
 
 
 # --------------------------------------------------------------------------------------------
