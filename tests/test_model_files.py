@@ -174,3 +174,19 @@ def test_lateral_model_file_recovers_its_parameters(lateral, method, capsys):
     if method == "oem":
         for o, s in noise.items():
             assert out["residual_rms"][o] == pytest.approx(s, rel=0.15)
+
+
+def test_compiled_simulator_on_a_model_file(lateral):
+    """The C-compiled record drivers (jit) on the file's model give the estimates of CasADi's
+    virtual machine (same arithmetic up to the compiler's rounding: 1e-9 relative)."""
+    from ffad_opt.identify.problem import run_problem
+    from ffad_opt.identify.simulator import build_simulator
+
+    notes: list = []
+    if not build_simulator(load_problem(lateral).model_definition.build(), 0.02, 50, jit=True, notes=notes).compiled:
+        pytest.skip(f"no working C compiler ({notes})")
+    vm = run_problem(lateral, jit=False)
+    cc = run_problem(lateral, jit=True)
+    assert vm.converged and cc.converged
+    np.testing.assert_allclose(cc.values, vm.values, rtol=1e-9)
+    np.testing.assert_allclose(cc.stderr, vm.stderr, rtol=1e-6)
