@@ -545,9 +545,7 @@ def _run_generic(args, spec):
         info["segments"] = [{"name": nm, "samples": int(n)} for nm, n in zip(res.segment_names, res.lengths)]
     # the problem file's [outputs] units (optional), shown as they are (no conversion)
     out_units = dict(getattr(spec, "output_units", {}))
-    defn = spec.model_definition   # a model as data: its declared units where the problem file has none
-    if defn is not None:
-        out_units = {**{o: u for o, _, u in defn.outputs if u and o in spec.outputs}, **out_units}
+    defn = spec.model_definition   # a model as data: its parameter units where the problem file has none
     units = {o: (1.0, u, u) for o, u in out_units.items()}
     # parameter units from the problem file ([parameters] name = {unit = ...}), else the model's;
     # an initial state or output bias has the unit of the output of the same name
