@@ -9,7 +9,12 @@ estimator settings.  The schema is model-agnostic: parameter, state, input and o
 are checked against the model only when the problem is run.  See ``docs/identification.md``.
 
 Every unknown key raises :class:`~ffad_opt.errors.InputError` naming the file and the dotted
-key; so do missing required keys and values of the wrong type.
+key; so do missing required keys and values of the wrong type.  Model ``"vehicle-linear"``
+(:mod:`.vehicle_linear`) adds ``[reference]``, ``[conditioning]`` and ``start = "vehicle"``.
+
+Size: ~520 lines, one concept (the problem-file schema: every table is parsed and checked
+here, so that one file gives one complete set of one-line messages); running is a few
+functions at the end.
 """
 from __future__ import annotations
 
