@@ -287,7 +287,7 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
              sweep: str = "linear", noise: bool = False, noise_scale: float = 1.0, seed: int | None = None,
              max_step_s: float = MAX_STEP_S, simulator: Simulator | None = None,
              structural_sensors: bool = False, turbulence_sigma_fps: float = 0.0,
-             progress=None) -> SimulationResult:
+             progress=None, excitation=None) -> SimulationResult:
     """Simulate ``maneuver`` on ``surfaces`` from level trim at ``altitude_ft``, ``airspeed_fps``.
 
     ``vehicle`` is a name/path for :func:`~ffad_opt.vehicle.load_vehicle` or a
@@ -297,7 +297,10 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
     sensors and turbulence (``turbulence_sigma_fps``, Dryden sigma_w in ft/s): see the module
     docstring.  Raises :class:`~ffad_opt.errors.InputError` for bad arguments,
     :class:`~ffad_opt.errors.TrimError` if the condition cannot be trimmed and
-    :class:`SimulationDivergedError` if the flight diverges.
+    :class:`SimulationDivergedError` if the flight diverges.  ``excitation``: a designed multisine
+    (:class:`ffad_opt.design.excitation.Excitation`, ``design-input``) flown instead of
+    ``maneuver`` (whose name is then ``"excitation"``); its surfaces, duration and rate are the
+    file's.
     """
     from ffad_opt import __version__
     from ffad_opt import timing as _timing
@@ -325,8 +328,19 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
     lay = layout_of(veh)
     SURFACES, OUTPUT_NAMES, INPUT_NAMES = veh.surfaces, lay.output_names, lay.input_names  # noqa: N806 (the vehicle's)
     NX = len(lay.state_names)  # noqa: N806
-    pert = _maneuvers.generate(maneuver, t, surfaces, amplitude_deg, start_s=start_s, pulse_s=pulse_s,
-                               f0_hz=f0_hz, f1_hz=f1_hz, sweep=sweep, valid_surfaces=SURFACES)
+    if excitation is not None:
+        bad = [s for s in excitation.surfaces if s not in SURFACES]
+        if bad:
+            raise InputError(f"excitation: unknown surface(s) {', '.join(bad)}; surfaces are {', '.join(SURFACES)}")
+        if abs(t[-1] - excitation.duration_s) > 1e-9 or abs(float(rate_hz) - excitation.rate_hz) > 1e-9:
+            raise InputError(f"excitation: designed for {excitation.duration_s:g} s at {excitation.rate_hz:g} Hz, the "
+                             f"record is {t[-1]:g} s at {float(rate_hz):g} Hz")
+        maneuver, surfaces, start_s = "excitation", excitation.surfaces, excitation.start_s
+        amplitude_deg = max(excitation.peak_deg().values())
+        pert = excitation.signals(t)
+    else:
+        pert = _maneuvers.generate(maneuver, t, surfaces, amplitude_deg, start_s=start_s, pulse_s=pulse_s,
+                                   f0_hz=f0_hz, f1_hz=f1_hz, sweep=sweep, valid_surfaces=SURFACES)
 
     overrides = {k: float(v) for k, v in (overrides or {}).items()}
     veh_over, timing_over = _timing.split_overrides(overrides, SURFACES)
@@ -426,6 +440,12 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
         man["pulse_s"] = _maneuvers.DEFAULT_DOUBLET_PULSE_S if pulse_s is None else float(pulse_s)
     elif maneuver == "3211":
         man["unit_s"] = _maneuvers.DEFAULT_3211_DT_S if pulse_s is None else float(pulse_s)
+    elif maneuver == "excitation":
+        man.update({"period_s": excitation.period_s, "designed": True,
+                    "harmonics": {s: [int(k) for k in excitation.harmonics[s]] for s in excitation.surfaces},
+                    "amplitudes_deg": {s: [math.degrees(float(a)) for a in excitation.amplitudes_rad[s]]
+                                       for s in excitation.surfaces},
+                    "phases_rad": {s: [float(p) for p in excitation.phases_rad[s]] for s in excitation.surfaces}})
     elif maneuver == "multisine":
         man["band_hz"] = [_maneuvers.DEFAULT_MULTISINE_BAND_HZ[0] if f0_hz is None else float(f0_hz),
                           _maneuvers.DEFAULT_MULTISINE_BAND_HZ[1] if f1_hz is None else float(f1_hz)]
@@ -454,7 +474,7 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
         "maneuver": maneuver,
         "surfaces": ",".join(surfaces),
         "amplitude_deg": _fmt(amplitude_deg),
-        "maneuver.detail": json.dumps({k: v for k, v in man.items() if k not in ("harmonics",)}, sort_keys=True),
+        "maneuver.detail": json.dumps({k: v for k, v in man.items() if k not in ("harmonics", "amplitudes_deg", "phases_rad")}, sort_keys=True),
         "duration_s": _fmt(t[-1]),
         "rate_hz": _fmt(rate_hz),
         "integration": (f"RK4, step {simulator.step_s:g} s ({simulator.substeps} per sample), "
