@@ -21,6 +21,7 @@ COMMANDS = (
     "simulate",
     "identify",
     "envelope",
+    "design_input",
     "convert",
     "reproduce",
 )

@@ -105,6 +105,9 @@ class EnvelopeResult:
     units: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     elapsed_s: float = 0.0
+    #: the joint identification of all the logs (``identify_ffad_logs``'s result; not in as_dict):
+    #: what ``envelope --design-next`` designs the next test point from
+    final: object = field(default=None, repr=False, compare=False)
 
     def as_dict(self) -> dict:
         return {"vehicle": self.vehicle, "free": list(self.free),
@@ -405,7 +408,8 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     units = parameter_units(vehicle)
     notes.append(f"identification method: {opts['method']}")
     return EnvelopeResult(vehicle.name, free, float(altitude_ft), float(confidence), covariance, tests, steps,
-                          default, truth_pts, {k: units.get(k, "-") for k in free}, notes, time.perf_counter() - t0)
+                          default, truth_pts, {k: units.get(k, "-") for k in free}, notes, time.perf_counter() - t0,
+                          final=ident)
 
 
 def identification_method(paths) -> str:

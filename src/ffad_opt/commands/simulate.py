@@ -10,13 +10,16 @@ def add_arguments(p) -> None:
     g = p.add_mutually_exclusive_group(required=True)
     g.add_argument("--airspeed-fps", type=float, help="true airspeed, ft/s")
     g.add_argument("--airspeed-kt", type=float, help="true airspeed, knots")
-    p.add_argument("--maneuver", required=True, metavar="NAME", help="doublet, 3211, multisine or chirp")
+    p.add_argument("--maneuver", default=None, metavar="NAME", help="doublet, 3211, multisine or chirp")
+    p.add_argument("--excitation", default=None, metavar="EXC.json",
+                   help="fly a designed excitation (ffad-opt design-input --out) instead of --maneuver; its "
+                        "surfaces, amplitudes, record length and rate are the file's")
     p.add_argument("--surface", default=None, metavar="SURFACE[,SURFACE...]",
                    help="surface(s) to excite: delta1..delta4 (default: the vehicle's elevator, delta3); "
                         "a comma list for multisine (orthogonal signals)")
-    p.add_argument("--amplitude-deg", type=float, required=True, help="peak perturbation of each surface, deg")
-    p.add_argument("--duration-s", type=float, default=20.0, help="record length, s (default 20)")
-    p.add_argument("--rate-hz", type=float, default=50.0, help="log sample rate, Hz (default 50)")
+    p.add_argument("--amplitude-deg", type=float, default=None, help="peak perturbation of each surface, deg")
+    p.add_argument("--duration-s", type=float, default=None, help="record length, s (default 20; an --excitation's)")
+    p.add_argument("--rate-hz", type=float, default=None, help="log sample rate, Hz (default 50; an --excitation's)")
     p.add_argument("--start-s", type=float, default=1.0, help="quiet lead-in before the manoeuvre, s (default 1)")
     p.add_argument("--pulse-s", type=float, default=None,
                    help="doublet pulse width (default 0.2 s) or 3-2-1-1 unit time (default 0.16 s)")
@@ -45,11 +48,15 @@ def canonical_argv(args) -> list[str]:
     out = ["ffad-opt", "simulate", "--vehicle", str(args.vehicle), "--altitude-ft", repr(args.altitude_ft)]
     out += ["--airspeed-fps", repr(args.airspeed_fps)] if args.airspeed_fps is not None else \
         ["--airspeed-kt", repr(args.airspeed_kt)]
-    out += ["--maneuver", args.maneuver]
-    if args.surface is not None:
-        out += ["--surface", args.surface]
-    out += ["--amplitude-deg", repr(args.amplitude_deg), "--duration-s", repr(args.duration_s),
-            "--rate-hz", repr(args.rate_hz), "--start-s", repr(args.start_s)]
+    if args.excitation is not None:
+        out += ["--excitation", str(args.excitation), "--duration-s", repr(args.duration_s),
+                "--rate-hz", repr(args.rate_hz)]
+    else:
+        out += ["--maneuver", args.maneuver]
+        if args.surface is not None:
+            out += ["--surface", args.surface]
+        out += ["--amplitude-deg", repr(args.amplitude_deg), "--duration-s", repr(args.duration_s),
+                "--rate-hz", repr(args.rate_hz), "--start-s", repr(args.start_s)]
     for opt in ("pulse_s", "f0_hz", "f1_hz"):
         if getattr(args, opt) is not None:
             out += ["--" + opt.replace("_", "-"), repr(getattr(args, opt))]
@@ -77,6 +84,31 @@ def run(args) -> int:
 
     finite(args.altitude_ft, "--altitude-ft")
     V = airspeed_fps(args)
+    exc = None
+    if args.excitation is not None:
+        from ffad_opt.design.excitation import read_excitation
+
+        if args.maneuver is not None or args.amplitude_deg is not None or args.surface is not None:
+            raise InputError("--excitation gives the surfaces and amplitudes: no --maneuver, --amplitude-deg or "
+                             "--surface with it")
+        for opt in ("pulse_s", "f0_hz", "f1_hz"):
+            if getattr(args, opt) is not None:
+                raise InputError(f"--{opt.replace('_', '-')} does not apply to --excitation")
+        exc = read_excitation(args.excitation)
+        for opt, val, unit in (("duration_s", exc.duration_s, "s"), ("rate_hz", exc.rate_hz, "Hz")):
+            given = getattr(args, opt)
+            if given is not None and abs(given - val) > 1e-9 * max(1.0, abs(val)):
+                raise InputError(f"--{opt.replace('_', '-')} {given:g}: the excitation {args.excitation} was designed "
+                                 f"for {val:g} {unit}; leave it out or design again")
+        args.duration_s, args.rate_hz, args.start_s = exc.duration_s, exc.rate_hz, exc.start_s
+        args.amplitude_deg = 0.0
+    else:
+        if args.maneuver is None:
+            raise InputError("give --maneuver NAME (doublet, 3211, multisine, chirp) or --excitation EXC.json")
+        if args.amplitude_deg is None:
+            raise InputError("--amplitude-deg is required with --maneuver")
+        args.duration_s = 20.0 if args.duration_s is None else args.duration_s
+        args.rate_hz = 50.0 if args.rate_hz is None else args.rate_hz
     for opt in ("amplitude_deg", "duration_s", "rate_hz", "start_s", "noise_scale", "turbulence"):
         finite(getattr(args, opt), "--" + opt.replace("_", "-"))
     if args.duration_s <= 0:
@@ -99,10 +131,12 @@ def run(args) -> int:
     from ffad_opt.vehicle import load_vehicle
 
     vehicle = load_vehicle(args.vehicle)
-    files = outputs(args, *vehicle.files)
+    files = outputs(args, *vehicle.files, *((args.excitation,) if args.excitation else ()))
     out = files.check(args.out, "--out")
     side = files.check(args.sidecar, "--sidecar") if args.sidecar else None
     surfaces = args.surface if args.surface is not None else vehicle.elevator
+    if exc is not None and exc.vehicle and exc.vehicle != vehicle.name:
+        raise InputError(f"--excitation {args.excitation}: designed for vehicle {exc.vehicle!r}, not {vehicle.name!r}")
     from ffad_opt.progress import Progress
 
     with Progress("simulate") as progress:   # stderr, terminal only, erased at the end
@@ -111,7 +145,9 @@ def run(args) -> int:
                        pulse_s=args.pulse_s, f0_hz=args.f0_hz, f1_hz=args.f1_hz, sweep=args.sweep,
                        noise=args.noise, noise_scale=args.noise_scale, seed=args.seed,
                        structural_sensors=args.structural_sensors, turbulence_sigma_fps=args.turbulence,
-                       progress=progress)
+                       progress=progress, excitation=exc)
+    if exc is not None:
+        args.amplitude_deg = float(res.info["maneuver"]["amplitude_deg"])
     argv = canonical_argv(args)
     if args.seed is None and res.seed is not None:
         argv[-2:-2] = ["--seed", str(res.seed)]
