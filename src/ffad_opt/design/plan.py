@@ -21,6 +21,10 @@ at the test condition), :mod:`.fisher` (per-harmonic information, criteria),
 Widths are of the ``confidence`` delta-method interval of the BFF speed (KTAS):
 ``2 z sqrt(g^T C g)`` before (``C`` the prior covariance), after the designed log
 (``C = (M0 + M)^-1``) and after the default one.
+
+The surface samples are flown linearly interpolated between samples (first-order hold, as
+``simulate`` and ``identify`` assume): a sampled harmonic at ``f`` then has the amplitude
+``sinc^2(f / fs)`` of the continuous one, applied to the surface columns of ``H`` and ``dH``.
 """
 from __future__ import annotations
 
@@ -202,6 +206,13 @@ class _Context:
         w = 2 * np.pi * ks / self.T
         H, dH = self.pm.response(w)
         m = self.pm.B.shape[1]
+        # the logged surface samples are linearly interpolated between samples (simulate, identify):
+        # a sampled sinusoid so held has the fundamental amplitude sinc^2(f / fs) (zero phase)
+        hold = np.sinc(ks / self.T / self.spec.rate_hz) ** 2
+        H = H.copy()
+        H[:, :, :m - 1] *= hold[:, None, None]
+        dH = dH * np.concatenate([np.broadcast_to(hold[:, None], (ks.size, m - 1)), np.ones((ks.size, 1))],
+                                 axis=1)[:, None, None, :]
         Pinv = noise_spectrum_inverse(self.R, H[:, :self.nf, m - 1], w, self.sigma_w, self.L_w, self.spec.airspeed_fps,
                                       self.spec.rate_hz)
         M = np.stack([harmonic_information(dH[:, :, :self.nf, j], Pinv, self.n) for j in self.js], axis=1)
