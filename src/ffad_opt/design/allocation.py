@@ -9,9 +9,10 @@ accelerometer, ``sum_i p_i |H_ci|^2 / 2 <= (G / c_a)^2``, ``c`` the crest factor
 Frank-Wolfe (conditional gradient): the linear minimisation over the polytope is a small LP
 (scipy HiGHS), the step an exact line search of the convex criterion; it stops when the
 Frank-Wolfe duality gap (an upper bound of ``J(p) - J*``) is below ``tol`` times ``J``.  Then
-the *orthogonality* of the multisine (one surface per harmonic) is imposed: each harmonic is
-kept on the surface that contributes the most to the criterion and the allocation is
-re-solved on those pairs (the relaxed optimum is a lower bound; the loss is reported).
+the *orthogonality* of the multisine (one surface per harmonic) is imposed in rounds: a harmonic
+shared by several surfaces is kept on the one that contributes the most to the criterion, the
+others are forbidden there, and the allocation is re-solved (the relaxed optimum is a lower
+bound; the loss is reported).
 """
 from __future__ import annotations
 
@@ -66,19 +67,32 @@ def frank_wolfe(objective, M0, Mi, L, b, g=None, scale=None, p0=None, allowed=No
     return p, J, gap, it
 
 
-def allocate(objective, M0, Mi, L, b, surface_of, harmonic_of, g=None, scale=None, tol=1e-4):
+def allocate(objective, M0, Mi, L, b, surface_of, harmonic_of, g=None, scale=None, tol=1e-4, max_rounds=8):
     """Relaxed then orthogonal allocation.  Returns a dict: ``p`` (orthogonal), ``J``,
-    ``J_relaxed`` (the lower bound), ``gap``, ``iterations``."""
-    p_r, J_r, gap_r, it_r = frank_wolfe(objective, M0, Mi, L, b, g, scale, tol=tol)
-    _, grad = criterion(objective, M0, Mi, p_r, g, scale)
-    contrib = -grad * p_r
-    keep = np.zeros(len(p_r), bool)
-    for k in np.unique(harmonic_of):
-        idx = np.flatnonzero(harmonic_of == k)
-        keep[idx[np.argmax(contrib[idx])] if contrib[idx].max() > 0 else idx[0]] = True
-    if np.all(keep | (p_r == 0)):
-        p, J, gap, it = p_r, J_r, gap_r, 0
-    else:
-        p, J, gap, it = frank_wolfe(objective, M0, Mi, L, b, g, scale, p0=np.where(keep, p_r, 0.0), allowed=keep,
+    ``J_relaxed`` (the lower bound), ``gap``, ``iterations``, ``rounds``.
+
+    Rounds: solve on the allowed (harmonic, surface) pairs; where a harmonic carries power on
+    several surfaces, keep it on the one contributing the most (``-dJ/dp_i p_i``) and forbid the
+    others there; harmonics without power stay open to every surface; until no harmonic is shared.
+    """
+    allowed = np.ones(len(harmonic_of), bool)
+    p, J, gap, it = frank_wolfe(objective, M0, Mi, L, b, g, scale, tol=tol)
+    J_r, its, rounds = J, it, 0
+    for rounds in range(1, max_rounds + 1):
+        _, grad = criterion(objective, M0, Mi, p, g, scale)
+        contrib = -grad * p
+        on = p > 1e-12 * max(p.max(), 1e-300)
+        shared = False
+        for k in np.unique(harmonic_of[on]):
+            idx = np.flatnonzero((harmonic_of == k) & on)
+            if idx.size > 1:
+                shared = True
+                best = idx[np.argmax(contrib[idx])]
+                allowed[np.flatnonzero(harmonic_of == k)] = False
+                allowed[best] = True
+        if not shared:
+            break
+        p, J, gap, it = frank_wolfe(objective, M0, Mi, L, b, g, scale, p0=np.where(allowed, p, 0.0), allowed=allowed,
                                     tol=tol)
-    return {"p": p, "J": J, "J_relaxed": J_r, "gap": gap, "iterations": it_r + it}
+        its += it
+    return {"p": p, "J": J, "J_relaxed": J_r, "gap": gap, "iterations": its, "rounds": rounds}
