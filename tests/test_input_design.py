@@ -276,3 +276,35 @@ def test_cli_bad_input_one_line_exit_2(tmp_path, extra, doc, needle):
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and needle in lines[0], r.stderr
     assert "Traceback" not in r.stderr and not (tmp_path / "exc.json").exists() and idf.read_bytes() == before
+
+
+def test_excitation_file_refusals(designed, tmp_path):
+    """A harmonic on two surfaces, a harmonic at Nyquist, a period that is not the record's window,
+    another format: each one InputError line naming the problem."""
+    from ffad_opt.design.excitation import read_excitation
+    from ffad_opt.errors import InputError
+
+    d = designed.excitation.as_dict()
+    cases = []
+    a = json.loads(json.dumps(d))
+    k = a["surfaces"]["delta4"]["harmonics"][0]
+    for s in ("delta2", "delta3"):
+        a["surfaces"][s] = {"harmonics": [k], "amplitudes_deg": [0.1], "phases_rad": [0.0]}
+    cases.append((a, "would not be orthogonal"))
+    b = json.loads(json.dumps(d))
+    b["surfaces"]["delta3"] = {"harmonics": [476], "amplitudes_deg": [0.1], "phases_rad": [0.0]}
+    cases.append((b, "Nyquist"))
+    c = json.loads(json.dumps(d))
+    c["period_s"] = 19.0
+    cases.append((c, "is not the window"))
+    cases.append(({"format": "something"}, "not an excitation file"))
+    for i, (doc, needle) in enumerate(cases):
+        p = tmp_path / f"e{i}.json"
+        p.write_text(json.dumps(doc))
+        with pytest.raises(InputError, match=needle):
+            read_excitation(p)
+
+
+def test_envelope_design_options_need_design_next(tmp_path):
+    r = _cli("envelope", str(tmp_path / "a.csv"), "--free", "zeta1", "--design-out", str(tmp_path / "x.json"))
+    assert r.returncode == 2 and "--design-out applies to --design-next only" in r.stderr

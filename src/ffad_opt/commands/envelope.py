@@ -55,6 +55,10 @@ def run(args) -> int:
     from ffad_opt.output_files import same_data
 
     free = parse_names(args.free, "--free")
+    design_opts = [o for o in ("next_airspeed_kt", "next_duration_s", "surfaces", "max_accel_g", "design_out")
+                   if getattr(args, o) is not None]
+    if design_opts and not args.design_next:
+        raise InputError(f"--{design_opts[0].replace('_', '-')} applies to --design-next only")
     if args.max_iter < 1:
         raise InputError(f"--max-iter {args.max_iter}: must be at least 1")
     speed = parse_speed_range(args.speed_range_kt)
@@ -71,10 +75,6 @@ def run(args) -> int:
         if first is not None:   # the same file (any spelling, symlink, hard link) or a copy
             raise InputError(f"{lg}: the same flight log as {first} (given twice, it would count "
                              "its data twice and make the intervals too narrow)")
-    design_opts = [o for o in ("next_airspeed_kt", "next_duration_s", "surfaces", "max_accel_g", "design_out")
-                   if getattr(args, o) is not None]
-    if design_opts and not args.design_next:
-        raise InputError(f"--{design_opts[0].replace('_', '-')} applies to --design-next only")
     vehicle = load(args)
     sidecars = [Path(lg).with_suffix(".json") for lg in args.logs]   # read for the truth and turbulence
     writes = outputs(args, *vehicle.files, *args.logs, *sidecars)
