@@ -13,7 +13,9 @@ at the test condition), :mod:`.fisher` (per-harmonic information, criteria),
    wing accelerometer) derived from the peak limits with crest factors, one harmonic per
    surface;
 4. phases minimise the largest peak / limit; the crest factors measured are fed back into the
-   budgets (two passes); a common scale then meets every limit exactly (the largest ratio = 1);
+   budgets (three passes, the best kept); a common scale then meets every limit exactly (the
+   largest ratio = 1), and each surface still below its deflection limit is scaled up as far as
+   every limit allows;
 5. the default multisine (flat, Schroeder phases, :func:`ffad_opt.maneuvers.multisine`) of the
    same record is scaled to the largest amplitude that meets the same peak deflection and the
    same peak (or rms) wing acceleration; its information gives the width it would achieve.
@@ -336,7 +338,7 @@ def design_input(spec: DesignSpec, vehicle, ident, noise_rms: dict, sigma_w_fps:
         cand = Excitation(vehicle.name, float(spec.rate_hz), float(spec.duration_s), float(spec.start_s), ctx.T,
                           H_, A_, P_)
         # the whole excitation scaled so that the largest peak (or rms) ratio is exactly one
-        cand = _scale_to_limits(ctx, _start_shift(cand), spec, Gacc)
+        cand = _fill_surfaces(ctx, _scale_to_limits(ctx, _start_shift(cand), spec, Gacc), spec, Gacc)
         v = float(g @ np.linalg.solve(M0 + ctx.information(cand), g))
         if best is None or v < best[0]:
             best = (v, cand, out)
@@ -421,3 +423,39 @@ def _scale_to_limits(ctx, exc: Excitation, spec: DesignSpec, Gacc) -> Excitation
     f = 1.0 / max(r)
     return Excitation(exc.vehicle, exc.rate_hz, exc.duration_s, exc.start_s, exc.period_s, exc.harmonics,
                       {s: a * f for s, a in exc.amplitudes_rad.items()}, exc.phases_rad, exc.info)
+
+
+def _ratios(ctx, exc: Excitation, spec: DesignSpec, Gacc) -> float:
+    pk = exc.peak_deg()
+    r = [pk[s] / spec.max_deflection_deg for s in exc.surfaces if exc.harmonics[s].size]
+    if Gacc is not None:
+        r.append(float(_limit_value(ctx.accel_series(exc), spec.accel_limit).max()) / Gacc)
+    return max(r)
+
+
+def _fill_surfaces(ctx, exc: Excitation, spec: DesignSpec, Gacc, iters: int = 30) -> Excitation:
+    """Each surface below its deflection limit scaled up (bisection) as far as every limit allows:
+    more amplitude never lowers the information, so the common scaling's slack is used."""
+    for s in exc.surfaces:
+        pk = exc.peak_deg()[s]
+        if exc.harmonics[s].size == 0 or pk >= spec.max_deflection_deg * (1 - 1e-9):
+            continue
+
+        def scaled(f):
+            A = dict(exc.amplitudes_rad)
+            A[s] = A[s] * f
+            return Excitation(exc.vehicle, exc.rate_hz, exc.duration_s, exc.start_s, exc.period_s, exc.harmonics,
+                              A, exc.phases_rad, exc.info)
+
+        lo, hi = 1.0, spec.max_deflection_deg / pk
+        if _ratios(ctx, scaled(hi), spec, Gacc) <= 1.0 + 1e-12:
+            exc = scaled(hi)
+            continue
+        for _ in range(iters):
+            mid = 0.5 * (lo + hi)
+            if _ratios(ctx, scaled(mid), spec, Gacc) <= 1.0 + 1e-12:
+                lo = mid
+            else:
+                hi = mid
+        exc = scaled(lo)
+    return exc
