@@ -76,7 +76,7 @@ def criterion(objective: str, M0, Mi, p, g=None, scale=None):
         return float(g @ w), -np.einsum("k,ikl,l->i", w, Mi, w)
     S = np.diag(np.abs(scale))
     if objective == "d-optimal":
-        sign, logdet = np.linalg.slogdet(S @ M @ S)
+        _, logdet = np.linalg.slogdet(S @ M @ S)
         return -float(logdet), -np.einsum("kl,ilk->i", Minv, Mi)
     Si = np.diag(1.0 / np.abs(scale))
     W = Minv @ Si @ Si @ Minv

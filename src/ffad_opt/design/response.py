@@ -66,11 +66,6 @@ class PointModel:
               + self.dD[None])
         return H, dH
 
-    def unstable(self) -> np.ndarray:
-        """Eigenvalues of A with a positive real part above the phugoid's (> 0.05 1/s)."""
-        ev = np.linalg.eigvals(self.A)
-        return ev[ev.real > 0.05]
-
 
 def point_model(vehicle, names, airspeed_fps: float, altitude_ft: float, outputs, rate_hz: float) -> PointModel:
     """:class:`PointModel` of ``vehicle`` (its parameters at their values, ``names`` the
@@ -79,8 +74,8 @@ def point_model(vehicle, names, airspeed_fps: float, altitude_ft: float, outputs
     the vehicle's file at a record of ``rate_hz`` (its Nyquist frequency sets the Pade orders)."""
     from ffad_opt import timing as _timing
     from ffad_opt.eom import build_gust_functions, layout_of
-    from ffad_opt.trim import Trimmer, lift_balance_guess
     from ffad_opt.eom import build_model
+    from ffad_opt.trim import Trimmer, lift_balance_guess
 
     lay = layout_of(vehicle)
     names = tuple(names)
