@@ -16,8 +16,8 @@ Prints per seed: widths (predicted and achieved, default and designed), coverage
 the coverage of both, the design time (3 surfaces; 50 Hz), and last ``width_ratio: X``, the
 median of (default width / designed width) achieved.
 
-    python bench/input_design.py --seeds 30          # the full study
-    python bench/input_design.py                     # default: 8 seeds (~15 min on 2 shared cores)
+    python bench/input_design.py --seeds 30          # the full study (~12 min; docs/input-design.md)
+    python bench/input_design.py                     # default: 8 seeds (3-6 min on 2 shared cores)
 """
 from __future__ import annotations
 
