@@ -66,6 +66,10 @@ Divergence (documented choice: **refuse**)
     linearised model at the trim point when there are any (e.g. above the body-freedom flutter
     speed, ~78 ft/s at 3000 ft for the default vehicle).  No log is written: a log of a
     diverging, out-of-model flight is no use for identification.
+
+Size: ~510 lines, one concept (a simulated flight log): the manoeuvre or excitation, the timing
+elements, turbulence, noise and the log's metadata are assembled in one place so a log records
+exactly what made it; the integrator is :mod:`ffad_opt.record_integrator`.
 """
 from __future__ import annotations
 
