@@ -181,6 +181,8 @@ def build(facts: dict, delta_mid0: float) -> tuple[dict, list]:
         "stations": list(STATIONS),
         "mode_names": [f"FEM mode {md['fem_mode']}" + (" (mostly antisymmetric)" if i == 2 else "")
                        for i, md in enumerate(modes, 1)],
+        # README "Outputs": the pitch-rate gyro measures q + sum slope_i etadot_i (the IMU on the centre body)
+        "imu": "centre-body",
     }
     return head, rows
 
@@ -241,6 +243,8 @@ def render(head: dict, rows: list, facts: dict) -> str:
            "# Units: US customary (ft, slug, lbf, s, rad) unless the key says otherwise.", "",
            "[vehicle]"]
     for k, v in head.items():
+        if k == "imu":
+            out.append("# imu: README 'Outputs': pitch-rate gyro q + sum slope_i etadot_i, the IMU on the centre body")
         out.append(f"{k} = {json.dumps(v)}" if not isinstance(v, str) else f"{k} = {_q(v)}")
     out += ["", "[parameters]"]
     for name, value, unit, source in rows:

@@ -310,7 +310,7 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
     from ffad_opt import timing as _timing
     from ffad_opt.eom import build_model, layout_of
     from ffad_opt.trim import Trimmer
-    from ffad_opt.vehicle import Vehicle, load_vehicle
+    from ffad_opt.vehicle import IMU_KINDS, Vehicle, load_vehicle
 
     wall0 = time.perf_counter()
     if isinstance(surfaces, str):
@@ -413,14 +413,15 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
     _check_limits(t, X, Y, op, veh, lambda: _unstable_modes(model, op), turbulent=gust)
 
     iy = {n: i for i, n in enumerate(OUTPUT_NAMES)}
+    imu_theta, imu_q = IMU_KINDS[veh.imu]   # what the logged attitude and rate measure
     clean = {
         "time_s": t,
         **{f"{s}_deg": np.degrees(U[:, j]) for j, s in enumerate(SURFACES)},
         "thrust_lbf": Y[:, iy["thrust"]],
         "airspeed_fps": Y[:, iy["airspeed"]],
         "alpha_deg": np.degrees(Y[:, iy["alpha"]]),
-        "theta_deg": np.degrees(Y[:, iy["theta"]]),
-        "q_degps": np.degrees(Y[:, iy["q"]]),
+        "theta_deg": np.degrees(Y[:, iy[imu_theta]]),
+        "q_degps": np.degrees(Y[:, iy[imu_q]]),
         "nz_g": Y[:, iy["nz"]],
         "altitude_ft": Y[:, iy["h"]],
     }

@@ -79,7 +79,12 @@ PARAMETER_NAMES: tuple[str, ...] = _schema()
 _POSITIVE_FIXED = {"weight_lbf", "Iyy_lbin2", "S_ft2", "b_ft", "cbar_ft", "mass_scale", "inertia_scale",
                    "modal_force_scale", "alpha_max_deg", "delta_max_deg", "CT_max"}
 _VEHICLE_KEYS = {"name", "description", "reference", "elevator", "thrust_model", "extends",
-                 "modes", "surfaces", "stations", "mode_names"}
+                 "modes", "surfaces", "stations", "mode_names", "imu"}
+IMU_KINDS = {"mean-axes": ("theta", "q"), "centre-body": ("theta_cg", "q_cg")}
+"""``[vehicle] imu``: what the logged pitch attitude and pitch rate measure -> the model outputs
+(``mean-axes``: theta and q of the mean axes, the default and the FFAD's, as its paper's model;
+``centre-body``: an IMU on the structure at the centre-line reference node, theta and q plus
+the modal slopes, ``theta_cg``/``q_cg`` of :mod:`ffad_opt.eom`)."""
 _RESERVED_INPUTS = {"thrust_coef", "thrust", "thrust_lbf", "throttle", "w_g"}
 
 
@@ -156,6 +161,7 @@ class Vehicle:
     surfaces: tuple = SURFACES
     stations: tuple = STATIONS
     mode_names: tuple = ()   # names of the elastic modes (branch names of the flutter boundary)
+    imu: str = "mean-axes"   # what the logged theta and q measure (IMU_KINDS)
     #: timing elements (``[timing]``, :mod:`ffad_opt.timing`): name -> value, and its provenance
     timing: Mapping[str, float] = field(default_factory=dict)
     timing_sources: Mapping[str, str] = field(default_factory=dict)
@@ -168,6 +174,8 @@ class Vehicle:
             raise VehicleDataError(f"{where}: vehicle.mode_names must be a list of at most {n} non-empty names "
                                    f"(one per elastic mode), got {self.mode_names!r}")
         object.__setattr__(self, "mode_names", tuple(self.mode_names))
+        if self.imu not in IMU_KINDS:
+            raise VehicleDataError(f"{where}: vehicle.imu = {self.imu!r}: choose {' or '.join(map(repr, IMU_KINDS))}")
         object.__setattr__(self, "surfaces", surfaces)
         object.__setattr__(self, "stations", stations)
         names = parameter_names(n, surfaces, stations)
@@ -353,6 +361,7 @@ def load_vehicle(name_or_path: str | Path = "ffad") -> Vehicle:
     params = {k: v for k, v in raw["values"].items() if k in set(parameter_names(n_modes, surfaces, stations))}
     return Vehicle(
         n_modes=n_modes, surfaces=surfaces, stations=stations, mode_names=tuple(head.get("mode_names", ())),
+        imu=head.get("imu", "mean-axes"),
         name=str(head["name"]), description=str(head.get("description", "")),
         reference=str(head.get("reference", "")), elevator=str(head["elevator"]),
         thrust_model=str(head["thrust_model"]), params=params,

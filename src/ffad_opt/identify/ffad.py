@@ -128,7 +128,10 @@ def ffad_model(vehicle=None, thrust_input: str = "coef", outputs: Sequence[str] 
             thrust = thrust / (qbar * pv[PARAMETER_NAMES.index("S_ft2")])
     ue = ca.vertcat(u[:ns], thrust)
     y_all = m.g(x, ue, pv)
-    y = ca.vertcat(*[y_all[OUTPUT_NAMES.index(_EOM_OUTPUT.get(o, o))] for o in outputs])
+    from ffad_opt.vehicle import IMU_KINDS
+
+    eom_output = {**_EOM_OUTPUT, **dict(zip(("theta", "q"), IMU_KINDS[vehicle.imu]))}  # the vehicle's IMU
+    y = ca.vertcat(*[y_all[OUTPUT_NAMES.index(eom_output.get(o, o))] for o in outputs])
     f = ca.Function("f", [x, u, p], [m.f(x, ue, pv)], ["x", "u", "p"], ["xdot"]).expand()
     g = ca.Function("g", [x, u, p], [y], ["x", "u", "p"], ["y"]).expand()
     return OutputErrorModel("ffad", STATE_NAMES, inputs, outputs, PARAMETER_NAMES + EXTRA_PARAMS,
