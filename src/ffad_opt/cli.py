@@ -22,6 +22,7 @@ COMMANDS = (
     "identify",
     "envelope",
     "convert",
+    "frf",
     "reproduce",
 )
 

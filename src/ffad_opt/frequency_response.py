@@ -1,0 +1,409 @@
+"""Frequency responses from a flight record and from a linear(ised) model (pure numpy / scipy).
+
+Estimators (``docs/frequency-response.md``)
+    * :func:`welch_frf` -- the multiple-input **H1** estimate ``H(f) = S_yu(f) S_uu(f)^-1`` from
+      Welch-averaged cross-spectra (``scipy.signal.csd``: Hann window, 50 % overlap, linear detrend
+      per segment by default), with the **multiple coherence** ``gamma^2_{y:u} = S_yu S_uu^-1 S_uy
+      / S_yy`` of every output on all inputs together and the **ordinary coherence**
+      ``|S_yu_j|^2 / (S_uu_jj S_yy)`` of every pair.  Several inputs are well posed when
+      ``S_uu`` is well conditioned at every frequency, as it is for orthogonal multisines (each
+      harmonic on one input) or independent random inputs; the condition number is returned.
+    * :func:`harmonic_frf` -- for a periodic orthogonal multisine: the DFT of every period of the
+      record (rectangular window, no leakage for a steady periodic response), averaged over the
+      periods, at the harmonics each input excites (each harmonic on one input, so
+      ``H_ij(f_k) = Y_i(f_k) / U_j(f_k)``).
+
+Confidence band (Bendat & Piersol, *Random Data*, 4th ed., Sec. 9.2.4 and 9.3; Goodman 1965)
+    The H1 estimate of one output row is a complex least-squares regression over ``n`` averages
+    with ``q`` inputs.  For Gaussian noise independent of the inputs, ``|H^ - H|^2 / (s^2 [S_uu^-1]_jj)``
+    is ``F(2, 2(n - q))``: the true ``H_ij`` lies, with probability ``P``, within the circle of
+    radius ``r`` about the estimate, ``r^2 = F_{2, 2(n-q); P} (1 - gamma^2_{y:u}) S_yy [S_uu^-1]_jj
+    / (n - q)`` (for one input the classical ``(2 / (n_f - 2)) F_{2, n_f - 2} (1 - gamma^2) S_yy / S_uu``,
+    ``n_f = 2 n``).  Welch segments overlap, so ``n`` is the *equivalent* number of independent
+    averages of the window and overlap (Welch 1967: ``n_d / (1 + 2 sum_k (1 - k/n_d) rho_k^2)``,
+    ``rho_k`` the window's overlap correlation at lag ``k`` segments; Hann, 50 %: ``rho_1 = 0.167``).
+    The magnitude band is ``|H^| -+ r``, the phase band ``+- asin(r / |H^|)`` (unbounded when
+    ``r >= |H^|``).  For the harmonic estimator with ``P >= 2`` periods the same construction
+    with the period-to-period scatter ``s^2`` of the output DFT gives ``r^2 = F_{2, 2(P-1); P} s^2
+    / (P |U_j|^2)`` (the input is the known command).  Coverage: ``bench/frf_coverage.py``.
+
+Model response
+    :func:`state_space_frf` evaluates ``C (j w I - A)^-1 B + D``; :func:`model_frf` linearises a
+    vehicle (:mod:`ffad_opt.eom`) at the level trim of the record's condition with its servo and
+    sensor-filter elements (:mod:`ffad_opt.timing`, exact CasADi Jacobians of the augmented
+    model) and applies each delay exactly, ``e^{-j w tau}`` (the identification uses its Pade
+    approximant, whose phase error at Nyquist is at most ``timing.PADE_TOL_RAD``).
+    :func:`hold_factor` is the sampled-data factor between the record's input samples and the
+    continuous model: ``foh`` (linear interpolation between samples, what ``simulate`` flies and
+    ``identify`` assumes) ``sum_n H(f + n f_s) sinc^2((f + n f_s)/f_s)`` (images ``|n| <= 3``),
+    ``zoh`` ``sinc(f/f_s) e^{-j pi f/f_s}``, ``none``.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Callable, Mapping, Sequence
+
+import numpy as np
+
+from ffad_opt.errors import InputError
+
+__all__ = ["WINDOWS", "HOLDS", "FRFEstimate", "equivalent_averages", "f_quantile", "band_radius",
+           "welch_frf", "harmonic_frf", "excited_lines", "state_space_frf", "hold_factor",
+           "sampled_frf", "model_output_psd", "ModelFRF", "model_frf", "phase_deg", "magnitude_band",
+           "phase_halfwidth_deg"]
+
+WINDOWS = ("hann", "hamming", "boxcar", "blackman")
+HOLDS = ("foh", "zoh", "none")
+IMAGES = 3
+"""Images ``|n| <= IMAGES`` summed in the sampled-data response of :func:`sampled_frf`."""
+
+
+@dataclass(frozen=True)
+class FRFEstimate:
+    """An FRF estimate: ``f_hz`` (nf,), ``H`` (nf, p, m) complex, ``radius`` (nf, p, m) of the
+    confidence circle (NaN where none), ``coherence`` (nf, p, m) ordinary, ``multiple_coherence``
+    (nf, p), ``Syy`` (nf, p) and ``Suu`` (nf, m, m) spectra (one-sided densities, unit^2/Hz),
+    ``condition`` (nf,) of ``S_uu``, ``n_averages`` (segments or periods) and ``n_effective``."""
+
+    estimator: str
+    f_hz: np.ndarray
+    H: np.ndarray
+    radius: np.ndarray
+    coherence: np.ndarray
+    multiple_coherence: np.ndarray
+    Syy: np.ndarray
+    Suu: np.ndarray
+    condition: np.ndarray
+    n_averages: int
+    n_effective: float
+    confidence: float
+    settings: Mapping = field(default_factory=dict)
+    input_of_line: np.ndarray | None = None   # harmonic: index of the input each line excites
+
+
+# ------------------------------------------------------------------------------ statistics
+def f_quantile(dfd: float, confidence: float) -> float:
+    """Quantile ``F_{2, dfd}`` at ``confidence`` (closed form: ``(dfd/2) ((1-P)^(-2/dfd) - 1)``)."""
+    if not dfd > 0:
+        return math.nan
+    return 0.5 * dfd * ((1.0 - confidence) ** (-2.0 / dfd) - 1.0)
+
+
+def equivalent_averages(window: str, nperseg: int, step: int, n_segments: int) -> float:
+    """Welch's equivalent number of independent averages of ``n_segments`` segments of
+    ``nperseg`` samples ``step`` apart (``n_d / (1 + 2 sum_k (1 - k/n_d) rho_k^2)``)."""
+    import scipy.signal as ss
+
+    w = ss.get_window(window, nperseg)
+    e = float(np.sum(w * w))
+    s = 0.0
+    for k in range(1, n_segments):
+        lag = k * step
+        if lag >= nperseg:
+            break
+        rho = float(np.sum(w[:nperseg - lag] * w[lag:])) / e
+        s += (1.0 - k / n_segments) * rho * rho
+    return n_segments / (1.0 + 2.0 * s)
+
+
+def band_radius(n_eff: float, n_inputs: int, confidence: float, noise_psd, inv_diag) -> np.ndarray:
+    """Radius of the confidence circle: ``F_{2,2(n-q)} noise_psd [S_uu^-1]_jj / (n - q)``, square-rooted,
+    ``noise_psd = (1 - gamma^2_{y:u}) S_yy``."""
+    dof = n_eff - n_inputs
+    if not dof > 0:
+        return np.full(np.broadcast(noise_psd, inv_diag).shape, np.nan)
+    return np.sqrt(np.maximum(f_quantile(2.0 * dof, confidence) * noise_psd * inv_diag / dof, 0.0))
+
+
+def magnitude_band(H, radius):
+    """(lo, hi) of ``|H|`` from the circle (lo clipped at 0)."""
+    a = np.abs(H)
+    return np.maximum(a - radius, 0.0), a + radius
+
+
+def phase_halfwidth_deg(H, radius) -> np.ndarray:
+    """Half-width of the phase band, deg (180 where the circle contains the origin, NaN with no band)."""
+    a = np.abs(H)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        ratio = radius / a
+    out = np.degrees(np.arcsin(np.clip(ratio, 0.0, 1.0)))
+    out = np.where(ratio >= 1.0, 180.0, out)
+    return np.where(np.isnan(radius), np.nan, out)
+
+
+def phase_deg(H, axis: int = 0) -> np.ndarray:
+    """Unwrapped phase (deg) along ``axis``, shifted by 360 deg so the first value is in (-180, 180]."""
+    ph = np.degrees(np.unwrap(np.angle(H), axis=axis))
+    first = np.take(ph, [0], axis=axis)
+    return ph - 360.0 * np.ceil((first - 180.0) / 360.0)
+
+
+# ------------------------------------------------------------------------------ estimators
+def _check_arrays(u, y) -> tuple[np.ndarray, np.ndarray]:
+    u, y = np.asarray(u, float), np.asarray(y, float)
+    if u.ndim == 1:
+        u = u[:, None]
+    if y.ndim == 1:
+        y = y[:, None]
+    if u.ndim != 2 or y.ndim != 2 or u.shape[0] != y.shape[0]:
+        raise InputError(f"inputs {u.shape} and outputs {y.shape} must be (samples, channels) of one length")
+    if not (np.all(np.isfinite(u)) and np.all(np.isfinite(y))):
+        raise InputError("inputs and outputs must be finite")
+    return u, y
+
+
+def welch_frf(u, y, fs_hz: float, nperseg: int, *, overlap: float = 0.5, window: str = "hann",
+              detrend: str = "linear", confidence: float = 0.95) -> FRFEstimate:
+    """Multiple-input H1 estimate from Welch cross-spectra (module doc): ``u`` (N, m), ``y`` (N, p)."""
+    import scipy.signal as ss
+
+    u, y = _check_arrays(u, y)
+    n, m = u.shape
+    p = y.shape[1]
+    if window not in WINDOWS:
+        raise InputError(f"window {window!r}: choose one of {', '.join(WINDOWS)}")
+    if not 0.0 <= overlap < 1.0:
+        raise InputError(f"overlap {overlap:g} must be in [0, 1)")
+    nperseg = int(nperseg)
+    if nperseg < 8 or nperseg > n:
+        raise InputError(f"segment of {nperseg} samples: needs 8 .. {n} (the record's length)")
+    noverlap = int(round(overlap * nperseg))
+    step = nperseg - noverlap
+    nseg = (n - noverlap) // step
+    kw = dict(fs=fs_hz, window=window, nperseg=nperseg, noverlap=noverlap, detrend=detrend, scaling="density")
+    f, _ = ss.csd(u[:, 0], u[:, 0], **kw)
+    Suu = np.empty((f.size, m, m), complex)
+    Syu = np.empty((f.size, p, m), complex)
+    Syy = np.empty((f.size, p))
+    # scipy.signal.csd(x, y) = conj(X) Y: S_ab = E[A B*] is csd(b, a)
+    for a in range(m):
+        for b in range(a, m):
+            Suu[:, a, b] = ss.csd(u[:, b], u[:, a], **kw)[1]
+            Suu[:, b, a] = np.conj(Suu[:, a, b])
+        Suu[:, a, a] = Suu[:, a, a].real
+    for i in range(p):
+        Syy[:, i] = ss.csd(y[:, i], y[:, i], **kw)[1].real
+        for j in range(m):
+            Syu[:, i, j] = ss.csd(u[:, j], y[:, i], **kw)[1]
+    keep = np.ones(f.size, bool)
+    keep[0] = False                               # DC: removed by the detrend
+    f, Suu, Syu, Syy = f[keep], Suu[keep], Syu[keep], Syy[keep]
+    cond = np.linalg.cond(Suu)
+    good = np.isfinite(cond) & (cond < 1e12)
+    Sinv = np.full_like(Suu, np.nan)
+    Sinv[good] = np.linalg.inv(Suu[good])
+    H = np.einsum("fij,fjk->fik", Syu, Sinv)
+    explained = np.einsum("fij,fjk,fik->fi", Syu, Sinv, np.conj(Syu)).real
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mcoh = np.clip(explained / Syy, 0.0, 1.0)
+        diag_uu = np.einsum("fjj->fj", Suu).real
+        coh = np.abs(Syu) ** 2 / (diag_uu[:, None, :] * Syy[:, :, None])
+    n_eff = equivalent_averages(window, nperseg, step, nseg)
+    noise = (1.0 - mcoh) * Syy
+    inv_diag = np.einsum("fjj->fj", Sinv).real
+    radius = band_radius(n_eff, m, confidence, noise[:, :, None], inv_diag[:, None, :])
+    settings = {"window": window, "nperseg": nperseg, "noverlap": noverlap, "overlap": noverlap / nperseg,
+                "detrend": detrend, "segment_s": nperseg / fs_hz, "resolution_hz": fs_hz / nperseg}
+    return FRFEstimate("welch-H1", f, H, radius, coh, mcoh, Syy, Suu, cond, int(nseg), float(n_eff),
+                       float(confidence), settings)
+
+
+def excited_lines(U: np.ndarray, rel_tol: float = 1e-3, cross_tol: float = 1e-2) -> np.ndarray:
+    """Index of the input exciting each DFT line of ``U`` (nf, m), -1 where none does: the line's
+    largest input has at least ``rel_tol`` of that input's peak, and every other input at most
+    ``cross_tol`` of it (orthogonal multisine).  A line excited by two inputs is an InputError."""
+    mag = np.abs(U)
+    peak = mag.max(axis=0)
+    on = mag >= rel_tol * np.where(peak > 0, peak, np.inf)
+    owner = np.full(U.shape[0], -1)
+    for k in np.nonzero(on.any(axis=1))[0]:
+        j = int(np.argmax(mag[k]))
+        others = np.delete(mag[k], j)
+        if others.size and others.max() > cross_tol * mag[k, j]:
+            raise InputError(f"the inputs are not orthogonal multisines: line {k} is excited by several inputs "
+                             "(use the Welch estimator)")
+        owner[k] = j
+    return owner
+
+
+def harmonic_frf(u, y, fs_hz: float, start: int, period: int, *, skip_periods: int = 0,
+                 confidence: float = 0.95) -> FRFEstimate:
+    """Harmonic estimate at the excited lines of a periodic orthogonal multisine (module doc):
+    ``u`` (N, m), ``y`` (N, p); the periods are ``period`` samples from sample ``start``, the
+    first ``skip_periods`` dropped (transient)."""
+    u, y = _check_arrays(u, y)
+    n, m = u.shape
+    start, period, skip_periods = int(start), int(period), int(skip_periods)
+    if start < 0 or period < 4:
+        raise InputError(f"harmonic estimator: window start {start} and period {period} samples must be >= 0 and >= 4")
+    n_per = (n - start) // period - skip_periods
+    if n_per < 1:
+        raise InputError(f"harmonic estimator: the record holds {(n - start) // period} period(s) of {period} samples "
+                         f"from sample {start}; {skip_periods} skipped leaves none")
+    i0 = start + skip_periods * period
+    segs_u = np.stack([u[i0 + k * period:i0 + (k + 1) * period] for k in range(n_per)])
+    segs_y = np.stack([y[i0 + k * period:i0 + (k + 1) * period] for k in range(n_per)])
+    segs_u = segs_u - segs_u.mean(axis=1, keepdims=True)
+    segs_y = segs_y - segs_y.mean(axis=1, keepdims=True)
+    Uk = np.fft.rfft(segs_u, axis=1)          # (P, nf, m)
+    Yk = np.fft.rfft(segs_y, axis=1)          # (P, nf, p)
+    Ub, Yb = Uk.mean(axis=0), Yk.mean(axis=0)
+    owner = excited_lines(Ub)
+    lines = np.nonzero(owner >= 0)[0]
+    lines = lines[lines > 0]
+    if lines.size == 0:
+        raise InputError("harmonic estimator: no input harmonic in the window")
+    f = lines * fs_hz / period
+    p = y.shape[1]
+    H = np.full((lines.size, p, m), np.nan, complex)
+    radius = np.full((lines.size, p, m), np.nan)
+    coh = np.full((lines.size, p, m), np.nan)
+    mcoh = np.full((lines.size, p), np.nan)
+    own = owner[lines]
+    scale = 2.0 / (fs_hz * period)            # one-sided density of one period's DFT
+    Syy = scale * np.mean(np.abs(Yk[:, lines, :]) ** 2, axis=0)
+    Suu = np.zeros((lines.size, m, m), complex)
+    for r, (k, j) in enumerate(zip(lines, own)):
+        H[r, :, j] = Yb[k] / Ub[k, j]
+        Suu[r, j, j] = scale * abs(Ub[k, j]) ** 2
+        if n_per >= 2:
+            s2 = np.sum(np.abs(Yk[:, k, :] - Yb[k]) ** 2, axis=0) / (n_per - 1)
+            radius[r, :, j] = np.sqrt(f_quantile(2.0 * (n_per - 1), confidence) * s2 / (n_per * abs(Ub[k, j]) ** 2))
+            c = np.abs(Yb[k]) ** 2 / np.mean(np.abs(Yk[:, k, :]) ** 2, axis=0)
+            coh[r, :, j] = c
+            mcoh[r] = c
+    settings = {"window": "boxcar (one period per DFT)", "period_samples": period, "period_s": period / fs_hz,
+                "start_sample": start, "skip_periods": skip_periods, "resolution_hz": fs_hz / period}
+    return FRFEstimate("harmonic", f, H, radius, coh, mcoh, Syy, Suu, np.ones(lines.size), int(n_per),
+                       float(n_per), float(confidence), settings, input_of_line=own)
+
+
+# ------------------------------------------------------------------------------ model side
+def state_space_frf(A, B, C, D, f_hz) -> np.ndarray:
+    """``C (j 2 pi f I - A)^-1 B + D`` at ``f_hz``: (nf, p, m)."""
+    A, B, C, D = (np.atleast_2d(np.asarray(M, float)) for M in (A, B, C, D))
+    n = A.shape[0]
+    s = 2j * np.pi * np.asarray(f_hz, float)
+    eye = np.eye(n)
+    X = np.linalg.solve(s[:, None, None] * eye - A, np.broadcast_to(B, (s.size,) + B.shape))
+    return np.einsum("ij,fjk->fik", C, X) + D
+
+
+def hold_factor(f_hz, fs_hz: float, hold: str) -> np.ndarray:
+    """The hold's factor at ``f_hz`` (no images): foh ``sinc^2``, zoh ``sinc e^{-j pi f/fs}``, none 1."""
+    x = np.asarray(f_hz, float) / fs_hz
+    if hold == "foh":
+        return np.sinc(x) ** 2 + 0j
+    if hold == "zoh":
+        return np.sinc(x) * np.exp(-1j * np.pi * x)
+    if hold == "none":
+        return np.ones_like(x) + 0j
+    raise InputError(f"hold {hold!r}: choose one of {', '.join(HOLDS)}")
+
+
+def sampled_frf(H_of: Callable[[np.ndarray], np.ndarray], f_hz, fs_hz: float, hold: str) -> np.ndarray:
+    """The response a record sampled at ``fs_hz`` sees of the continuous ``H_of(f) -> (nf, p, m)``
+    driven through ``hold`` from the input samples: ``sum_|n|<=IMAGES H(f + n fs) hold(f + n fs)``
+    (``none``: ``H(f)`` itself)."""
+    f_hz = np.asarray(f_hz, float)
+    if hold == "none":
+        return H_of(f_hz)
+    out = 0
+    for k in range(-IMAGES, IMAGES + 1):
+        fk = f_hz + k * fs_hz
+        out = out + _at(H_of, fk) * hold_factor(fk, fs_hz, hold)[:, None, None]
+    return out
+
+
+def _at(H_of, f):
+    """``H(f)`` for signed ``f`` (real system: ``H(-f) = conj H(f)``)."""
+    H = H_of(np.abs(f))
+    return np.where((f < 0)[:, None, None], np.conj(H), H)
+
+
+def model_output_psd(Hm: np.ndarray, Suu: np.ndarray) -> np.ndarray:
+    """Auto-spectra of the model outputs driven by inputs of cross-spectral matrix ``Suu``:
+    ``diag(H S_uu H^H)``, (nf, p)."""
+    return np.einsum("fij,fjk,fik->fi", Hm, Suu, np.conj(Hm)).real
+
+
+@dataclass(frozen=True)
+class ModelFRF:
+    """The linear model of a vehicle at a record's condition: ``A, B, C, D`` of the selected
+    ``outputs`` (eom names) from the selected ``inputs`` (augmented by the servo / filter states),
+    the exact delays (s) per input and output, and what it is (``description``, ``timing``)."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    inputs: tuple
+    outputs: tuple
+    input_delay_s: np.ndarray
+    output_delay_s: np.ndarray
+    description: str
+    timing: str
+    condition: Mapping
+
+    def response(self, f_hz) -> np.ndarray:
+        """Continuous-time response at ``f_hz`` (nf, p, m), delays included."""
+        f_hz = np.asarray(f_hz, float)
+        H = state_space_frf(self.A, self.B, self.C, self.D, f_hz)
+        w = 2 * np.pi * f_hz
+        return (H * np.exp(-1j * w[:, None, None] * self.output_delay_s[None, :, None])
+                * np.exp(-1j * w[:, None, None] * self.input_delay_s[None, None, :]))
+
+    def poles(self) -> np.ndarray:
+        return np.linalg.eigvals(self.A)
+
+
+def model_frf(vehicle, altitude_ft: float, airspeed_fps: float, inputs: Sequence[str], outputs: Sequence[str],
+              timing_values: Mapping[str, float] | None = None, commands: bool = False) -> ModelFRF:
+    """The linearised ``vehicle`` at its level trim at (``altitude_ft``, ``airspeed_fps``), from the
+    surfaces ``inputs`` to the eom outputs ``outputs``, with the timing elements of
+    ``timing_values`` (default the vehicle's ``[timing]``; the input ones only when the surface
+    columns are ``commands``, as in identify)."""
+    import casadi as ca
+
+    from ffad_opt import timing
+    from ffad_opt.eom import build_model, layout_of
+    from ffad_opt.trim import Trimmer
+
+    lay = layout_of(vehicle)
+    bad = [i for i in inputs if i not in vehicle.surfaces]
+    if bad:
+        raise InputError(f"input(s) {', '.join(bad)} are not surfaces of vehicle {vehicle.name} "
+                         f"({', '.join(vehicle.surfaces)})")
+    bad = [o for o in outputs if o not in lay.output_names]
+    if bad:
+        raise InputError(f"output(s) {', '.join(bad)} are not outputs of vehicle {vehicle.name}")
+    model = build_model(vehicle)
+    op = Trimmer(model, vehicle.elevator).trim(float(altitude_ft), float(airspeed_fps), check_limits=False)
+    values = dict(getattr(vehicle, "timing", {}) if timing_values is None else timing_values)
+    values = timing.check_values(values, vehicle.surfaces, "timing")
+    if not commands:
+        values = {k: (0.0 if k.startswith(("servo_", "input_delay")) else v) for k, v in values.items()}
+    groups = timing.sensor_groups(lay.output_names)
+    full = timing.plan(values, vehicle.surfaces, groups, nyquist_radps=1.0)  # the order is not used
+    delays = [e for e in full.elements if e.kind == "delay"]
+    pl = timing.Plan(tuple(e for e in full.elements if e.kind != "delay"))
+    aug = timing.augment(model.f, model.g, pl, lay.input_names, lay.output_names)
+    p = np.concatenate([np.asarray(op.p, float).ravel(), [values[n] for n in pl.param_names]])
+    x0 = timing.steady_state(aug, op.x, op.u, p)
+    nx = x0.size
+    x, uu = ca.SX.sym("x", nx), ca.SX.sym("u", lay.nu)
+    jac = ca.Function("frf_jac", [x, uu], [ca.jacobian(aug.f(x, uu, p), x), ca.jacobian(aug.f(x, uu, p), uu),
+                                           ca.jacobian(aug.g(x, uu, p), x), ca.jacobian(aug.g(x, uu, p), uu)])
+    A, B, C, D = (np.array(M) for M in jac(x0, np.asarray(op.u, float)))
+    ii = [lay.input_names.index(i) for i in inputs]
+    oi = [lay.output_names.index(o) for o in outputs]
+    tau_in = np.array([sum(values[e.params[0]] for e in delays if e.side == "input" and e.target == i)
+                       for i in inputs])
+    tau_out = np.array([sum(values[e.params[0]] for e in delays if e.side == "output" and e.target == o)
+                        for o in outputs])
+    desc = (f"{vehicle.name} linearised at the level trim, {op.altitude_ft:g} ft, {op.airspeed_fps:.4g} ft/s "
+            f"({nx} states)")
+    return ModelFRF(A, B[:, ii], C[oi, :], D[np.ix_(oi, ii)], tuple(inputs), tuple(outputs), tau_in, tau_out,
+                    desc, timing.describe(full, values),
+                    {"altitude_ft": float(op.altitude_ft), "airspeed_fps": float(op.airspeed_fps)})
