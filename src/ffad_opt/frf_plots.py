@@ -39,6 +39,9 @@ def frf_figure(rep: dict, output: str, input: str, path) -> Path:
         conf = rep["json"]["estimator"]["confidence"]
         ax1.fill_between(f, db(lo), db(hi), color="C0", alpha=0.25, lw=0, label=f"{conf:.0%} band")
     ax1.semilogx(f, db(np.abs(Hm)), color="C3", lw=1.2, label="model")
+    top = max(db(np.abs(H)).max(), db(np.abs(Hm)).max()) if H.size else 0.0
+    bottom = min(db(np.abs(H)).min(), db(np.abs(Hm)).min()) if H.size else -1.0
+    ax1.set_ylim(bottom - 20.0, top + 10.0)
     ax1.set_ylabel(f"|{output}/{input}| (dB re 1 {rep['units_out'][a]}/{rep['units_in'][b]})")
     ax1.legend(fontsize=8)
     ph, phm = fr.phase_deg(H), fr.phase_deg(Hm)
@@ -55,8 +58,11 @@ def frf_figure(rep: dict, output: str, input: str, path) -> Path:
     ax3.set_ylabel("coherence")
     ax3.set_xlabel("frequency (Hz)")
     ax3.legend(fontsize=7, loc="lower left")
+    from matplotlib.ticker import NullFormatter
+
     for ax in (ax1, ax2, ax3):
         ax.grid(True, which="both", alpha=0.3)
+        ax.xaxis.set_minor_formatter(NullFormatter())
     fig.suptitle(f"{output} / {input}: {rep['json']['model']['description']}", fontsize=8)
     fig.tight_layout()
     fig.savefig(path, dpi=110, format="png")
@@ -75,7 +81,10 @@ def psd_figure(rep: dict, output: str, path) -> Path:
     ax.loglog(f, np.maximum(rep["psd_model"][:, a], 1e-300), color="C3", lw=1.0, label="model (record's inputs)")
     ax.set_xlabel("frequency (Hz)")
     ax.set_ylabel(f"PSD of {output} ({rep['units_out'][a]}^2/Hz)")
+    from matplotlib.ticker import NullFormatter
+
     ax.grid(True, which="both", alpha=0.3)
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.legend(fontsize=8)
     ax.set_title(f"{output}: {rep['json']['model']['description']}", fontsize=8)
     fig.tight_layout()
