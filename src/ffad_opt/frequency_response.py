@@ -358,6 +358,17 @@ class ModelFRF:
         return np.linalg.eigvals(self.A)
 
 
+def _describe(pl, delays, values) -> str:
+    from ffad_opt import timing
+
+    parts = [] if pl.empty else [timing.describe(pl, values)]
+    by = {}
+    for e in delays:
+        by.setdefault((e.params[0], e.side), []).append(e.target)
+    parts += [f"exact delay e^(-j w tau) on {','.join(t)} ({name}={values[name]:g} s)" for (name, _), t in by.items()]
+    return "; ".join(parts) or "none"
+
+
 def model_frf(vehicle, altitude_ft: float, airspeed_fps: float, inputs: Sequence[str], outputs: Sequence[str],
               timing_values: Mapping[str, float] | None = None, commands: bool = False) -> ModelFRF:
     """The linearised ``vehicle`` at its level trim at (``altitude_ft``, ``airspeed_fps``), from the
@@ -384,7 +395,7 @@ def model_frf(vehicle, altitude_ft: float, airspeed_fps: float, inputs: Sequence
     values = timing.check_values(values, vehicle.surfaces, "timing")
     if not commands:
         values = {k: (0.0 if k.startswith(("servo_", "input_delay")) else v) for k, v in values.items()}
-    groups = timing.sensor_groups(lay.output_names)
+    groups = timing.sensor_groups(outputs)
     full = timing.plan(values, vehicle.surfaces, groups, nyquist_radps=1.0)  # the order is not used
     delays = [e for e in full.elements if e.kind == "delay"]
     pl = timing.Plan(tuple(e for e in full.elements if e.kind != "delay"))
@@ -405,5 +416,5 @@ def model_frf(vehicle, altitude_ft: float, airspeed_fps: float, inputs: Sequence
     desc = (f"{vehicle.name} linearised at the level trim, {op.altitude_ft:g} ft, {op.airspeed_fps:.4g} ft/s "
             f"({nx} states)")
     return ModelFRF(A, B[:, ii], C[oi, :], D[np.ix_(oi, ii)], tuple(inputs), tuple(outputs), tau_in, tau_out,
-                    desc, timing.describe(full, values),
+                    desc, _describe(pl, delays, values),
                     {"altitude_ft": float(op.altitude_ft), "airspeed_fps": float(op.airspeed_fps)})

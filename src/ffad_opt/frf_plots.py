@@ -44,12 +44,13 @@ def frf_figure(rep: dict, output: str, input: str, path) -> Path:
     ax1.set_ylim(bottom - 20.0, top + 10.0)
     ax1.set_ylabel(f"|{output}/{input}| (dB re 1 {rep['units_out'][a]}/{rep['units_in'][b]})")
     ax1.legend(fontsize=8)
-    ph, phm = fr.phase_deg(H), fr.phase_deg(Hm)
-    shift = 360.0 * np.round((np.median(ph - phm)) / 360.0) if ph.size else 0.0
-    ax2.semilogx(f, ph - shift, color="C0", **style)
+    # the estimate's phase on the model's branch (a noisy estimate does not unwrap reliably)
+    phm = fr.phase_deg(Hm)
+    ph = phm + np.degrees(np.angle(H / Hm))
+    ax2.semilogx(f, ph, color="C0", **style)
     half = fr.phase_halfwidth_deg(H, r)
     if np.isfinite(half).any():
-        ax2.fill_between(f, ph - shift - half, ph - shift + half, color="C0", alpha=0.25, lw=0)
+        ax2.fill_between(f, ph - half, ph + half, color="C0", alpha=0.25, lw=0)
     ax2.semilogx(f, phm, color="C3", lw=1.2)
     ax2.set_ylabel("phase (deg)")
     ax3.semilogx(f, coh, color="C2", label="ordinary", **style)

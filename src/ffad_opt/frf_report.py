@@ -12,7 +12,7 @@ import numpy as np
 from ffad_opt import frequency_response as fr
 from ffad_opt.errors import InputError
 
-__all__ = ["FRFRequest", "frf_report", "report_text", "COHERENCE_GOOD", "EOM_OUTPUT"]
+__all__ = ["FRFRequest", "Record", "record_of_log", "record_of_problem", "record_report", "frf_report", "report_text", "COHERENCE_GOOD", "EOM_OUTPUT"]
 
 COHERENCE_GOOD = 0.6
 """Lines with multiple coherence at least this are summarised in the text (estimate vs model)."""
@@ -36,6 +36,86 @@ class FRFRequest:
     hold: str = "foh"
     altitude_ft: float | None = None
     airspeed_fps: float | None = None
+
+
+@dataclass(frozen=True)
+class Record:
+    """The arrays of one record (internal units): ``U`` (N, m) of ``inputs``, ``Y`` (N, p) of
+    ``outputs`` (log channel names), the sample rate, the model's condition (None: not known),
+    whether the surface columns are commands, the multisine window (``detail``: the log's
+    ``maneuver.detail``) and where it came from."""
+
+    U: np.ndarray
+    Y: np.ndarray
+    inputs: tuple
+    outputs: tuple
+    fs_hz: float
+    altitude_ft: float | None
+    airspeed_fps: float | None
+    commands: bool
+    detail: Mapping
+    source: str | None
+    notes: tuple = ()
+
+
+def record_of_log(log, vehicle, req: "FRFRequest") -> Record:
+    """The :class:`Record` of a :class:`~ffad_opt.flightlog.FlightLog` (resampled when not uniform)."""
+    from ffad_opt.flightlog import surface_columns
+
+    notes = []
+    if not log.is_uniform:
+        log = log.resample((len(log) - 1) / log.duration_s)
+        notes.append(f"log is not uniformly sampled: resampled linearly at {log.sample_rate_hz:.6g} Hz")
+    inputs, outputs = _channels(log, vehicle, req)
+    ch, dt = log.channels, log.dt_s
+    return Record(np.column_stack([ch[i] for i in inputs]), np.column_stack([ch[o] for o in outputs]),
+                  tuple(inputs), tuple(outputs), log.sample_rate_hz,
+                  _initial(ch["altitude"], dt) if "altitude" in ch else None,
+                  _initial(ch["airspeed"], dt) if "airspeed" in ch else None,
+                  surface_columns(log) == "commands", _detail(log), str(log.source) if log.source else None,
+                  tuple(notes))
+
+
+def record_of_problem(path, req: "FRFRequest") -> tuple[Record, str]:
+    """The :class:`Record` of a problem file's flight record (``identify --problem``: its columns,
+    units and ``[conditioning]``; the model's condition from its ``[reference]``) and the
+    reference vehicle's name."""
+    from ffad_opt.identify.conditioning import condition, describe
+    from ffad_opt.identify.problem import load_problem
+    from ffad_opt.identify.problem_data import load_problem_data
+
+    spec = load_problem(path)
+    ref = dict(spec.reference)
+    if "vehicle" not in ref:
+        raise InputError(f"{spec.path}: no [reference] vehicle (frf --problem needs a problem of a vehicle of the "
+                         "family, model = \"vehicle-linear\")")
+    t, u, y = load_problem_data(spec)
+    inputs, outputs = tuple(spec.data.inputs), tuple(spec.outputs)
+    # every output the record names (the fitted ones and the others, e.g. theta)
+    extra = [o for o in spec.data.outputs if o not in outputs]
+    if extra:
+        from dataclasses import replace
+
+        t2, _, y2 = load_problem_data(replace(spec, outputs=tuple(extra)))
+        y, outputs = np.column_stack([y, y2]), outputs + tuple(extra)
+    notes = [f"record {spec.data_path()} of problem {spec.path}"]
+    dt = float(t[1] - t[0])
+    cond = spec.conditioning
+    if cond is not None and cond.active:
+        u = condition(u, dt, cond, str(spec.path))
+        y = condition(y, dt, cond, str(spec.path))
+        notes.append(f"conditioned as the problem file says: {describe(cond)}")
+    sel_in = inputs if req.inputs is None else tuple(req.inputs)
+    sel_out = outputs if req.outputs is None else tuple(req.outputs)
+    for kind, sel, have in (("--inputs", sel_in, inputs), ("--outputs", sel_out, outputs)):
+        bad = [c for c in sel if c not in have]
+        if bad:
+            raise InputError(f"{kind}: {', '.join(bad)} not in the problem's record ({', '.join(have)})")
+    U = u[:, [inputs.index(i) for i in sel_in]]
+    Y = y[:, [outputs.index(o) for o in sel_out]]
+    return Record(U, Y, sel_in, sel_out, 1.0 / dt, float(ref["altitude_ft"]), float(ref["airspeed_fps"]),
+                  str(ref.get("surface_columns", "measured")) == "commands", {}, str(spec.data_path()),
+                  tuple(notes)), str(ref["vehicle"])
 
 
 def _unit(channel: str) -> str:
@@ -101,18 +181,16 @@ def _nan_to_none(a) -> list:
 
 
 def frf_report(log, vehicle, req: FRFRequest, timing_values: Mapping[str, float] | None = None) -> dict:
-    """Everything ``ffad-opt frf`` prints and plots, as a dict (``json``: the JSON object)."""
-    from ffad_opt.flightlog import surface_columns
+    """Everything ``ffad-opt frf`` prints and plots for a flight log (``json``: the JSON object)."""
+    return record_report(record_of_log(log, vehicle, req), vehicle, req, timing_values)
 
-    notes = []
-    if not log.is_uniform:
-        log = log.resample((len(log) - 1) / log.duration_s)
-        notes.append(f"log is not uniformly sampled: resampled linearly at {log.sample_rate_hz:.6g} Hz")
-    inputs, outputs = _channels(log, vehicle, req)
-    ch, dt, fs, n = log.channels, log.dt_s, log.sample_rate_hz, len(log)
-    U = np.column_stack([ch[i] for i in inputs])
-    Y = np.column_stack([ch[o] for o in outputs])
-    det = _detail(log)
+
+def record_report(rec: Record, vehicle, req: FRFRequest, timing_values: Mapping[str, float] | None = None) -> dict:
+    """Everything ``ffad-opt frf`` prints and plots for a :class:`Record` (``json``: the JSON object)."""
+    notes = list(rec.notes)
+    inputs, outputs, U, Y, fs = list(rec.inputs), list(rec.outputs), rec.U, rec.Y, rec.fs_hz
+    dt, n = 1.0 / fs, U.shape[0]
+    det = dict(rec.detail)
     if req.estimator == "welch":
         seg = req.segment_s if req.segment_s is not None else 0.25 * n * dt
         est = fr.welch_frf(U, Y, fs, int(round(seg / dt)), overlap=req.overlap, window=req.window,
@@ -126,7 +204,7 @@ def frf_report(log, vehicle, req: FRFRequest, timing_values: Mapping[str, float]
                              "multisine window)")
         if not per > 0 or t0 < 0:
             raise InputError(f"--period-s {per:g} must be positive and --window-start-s {t0:g} non-negative")
-        i0 = int(np.searchsorted(log.time_s - log.time_s[0], float(t0) - 1e-9))
+        i0 = int(np.ceil(float(t0) * fs - 1e-6))
         est = fr.harmonic_frf(U, Y, fs, i0, int(round(float(per) / dt)), skip_periods=req.skip_periods,
                               confidence=req.confidence)
         name = "harmonic: DFT of each period at the lines each input excites, averaged over periods"
@@ -139,14 +217,12 @@ def frf_report(log, vehicle, req: FRFRequest, timing_values: Mapping[str, float]
     if band is None:
         band = (0.0, 0.5 * fs)
     keep = (est.f_hz >= band[0] - 1e-9) & (est.f_hz <= band[1] + 1e-9)
-    alt = req.altitude_ft if req.altitude_ft is not None else (
-        _initial(ch["altitude"], dt) if "altitude" in ch else None)
-    V = req.airspeed_fps if req.airspeed_fps is not None else (
-        _initial(ch["airspeed"], dt) if "airspeed" in ch else None)
+    alt = req.altitude_ft if req.altitude_ft is not None else rec.altitude_ft
+    V = req.airspeed_fps if req.airspeed_fps is not None else rec.airspeed_fps
     if alt is None or V is None:
         raise InputError("the log has no altitude / airspeed channel for the model's condition: give "
                          "--altitude-ft and --airspeed-fps")
-    commands = surface_columns(log) == "commands"
+    commands = rec.commands
     mdl = fr.model_frf(vehicle, alt, V, inputs, [EOM_OUTPUT.get(o, o) for o in outputs], timing_values, commands)
     f = est.f_hz[keep]
     Hm = fr.sampled_frf(mdl.response, f, fs, req.hold)
@@ -188,7 +264,7 @@ def frf_report(log, vehicle, req: FRFRequest, timing_values: Mapping[str, float]
                 }})
     settings = dict(est.settings)
     doc = {
-        "log": str(log.source) if log.source else None,
+        "log": rec.source,
         "vehicle": vehicle.name,
         "estimator": {"name": est.estimator, "description": name, **settings,
                       "averages": est.n_averages, "equivalent_independent_averages": est.n_effective,

@@ -7,7 +7,11 @@ HELP = ("frequency response of every output to every input from a flight log (mu
 
 
 def add_arguments(p) -> None:
-    p.add_argument("log", metavar="LOG", help="flight log (CSV, docs/flight-logs.md)")
+    p.add_argument("log", metavar="LOG", nargs="?", help="flight log (CSV, docs/flight-logs.md)")
+    p.add_argument("--problem", metavar="P.toml",
+                   help="instead of LOG: the flight record of an identify problem file of a vehicle of the family "
+                        "(its columns, units, [conditioning]; the model at its [reference] condition and vehicle, "
+                        "e.g. problems/geri/raw-source-conditioning.toml)")
     p.add_argument("--identified", metavar="ID.json",
                    help="identify --json result: its estimates are applied to --vehicle for the model response")
     p.add_argument("--inputs", metavar="SURFACES",
@@ -73,9 +77,19 @@ def run(args) -> int:
         raise InputError("--period-s, --window-start-s and --skip-periods apply to --estimator harmonic")
     if args.estimator == "harmonic" and args.segment_s is not None:
         raise InputError("--segment-s applies to --estimator welch")
+    if (args.log is None) == (args.problem is None):
+        raise InputError("give a flight log LOG or --problem P.toml (one of them)")
+    spec_vehicle = None
+    if args.problem:
+        from ffad_opt.identify.problem import load_problem
+
+        spec = load_problem(args.problem)
+        spec_vehicle = dict(spec.reference).get("vehicle")
+        if args.vehicle == "ffad" and spec_vehicle is not None:
+            args.vehicle = str(spec_vehicle)    # the problem's vehicle unless another is given
     vehicle = load(args)
-    files = outputs(args, *vehicle.files, args.log, args.identified)
-    log = read_log(args.log)
+    reads = (args.log,) if args.log else (args.problem, str(spec.data_path()))
+    files = outputs(args, *vehicle.files, *reads, args.identified)
     summary = None
     if args.identified:
         from ffad_opt.vehicle_record import read_identified_vehicle
@@ -102,7 +116,13 @@ def run(args) -> int:
         pdir = Path(args.plot_dir)
         if pdir.exists() and not pdir.is_dir():
             raise InputError(f"--plot-dir {args.plot_dir!r}: cannot create the directory (a file of that name exists)")
-    rep = frf_report(log, vehicle, req, timing_values=timing_values)
+    if args.log:
+        rep = frf_report(read_log(args.log), vehicle, req, timing_values=timing_values)
+    else:
+        from ffad_opt.frf_report import record_of_problem, record_report
+
+        rec, _ = record_of_problem(args.problem, req)
+        rep = record_report(rec, vehicle, req, timing_values=timing_values)
     rep["json"]["identified"] = summary
     if args.plot_dir:
         for o in rep["outputs"]:
