@@ -35,7 +35,7 @@ Model response
     approximant, whose phase error at Nyquist is at most ``timing.PADE_TOL_RAD``).
     :func:`hold_factor` is the sampled-data factor between the record's input samples and the
     continuous model: ``foh`` (linear interpolation between samples, what ``simulate`` flies and
-    ``identify`` assumes) ``sum_n H(f + n f_s) sinc^2((f + n f_s)/f_s)`` (images ``|n| <= 3``),
+    ``identify`` assumes) ``sum_n H(f + n f_s) sinc^2((f + n f_s)/f_s)`` (images ``|n| <= 10``),
     ``zoh`` ``sinc(f/f_s) e^{-j pi f/f_s}``, ``none``.
 """
 from __future__ import annotations
@@ -55,7 +55,7 @@ __all__ = ["WINDOWS", "HOLDS", "FRFEstimate", "equivalent_averages", "f_quantile
 
 WINDOWS = ("hann", "hamming", "boxcar", "blackman")
 HOLDS = ("foh", "zoh", "none")
-IMAGES = 3
+IMAGES = 10
 """Images ``|n| <= IMAGES`` summed in the sampled-data response of :func:`sampled_frf`."""
 
 
