@@ -16,7 +16,8 @@ Cases (``--seeds`` records each; every record its own seed):
   frequency); 8192 samples, Hann 512-sample segments, 50 % overlap (31 segments, 29.4 equivalent).
 * ``welch-multisine``: the inputs are the tool's two orthogonal multisines (``maneuvers.multisine``,
   one period over the record, as ``simulate`` flies them), the same noise; the band is
-  conditional on the inputs, so a deterministic input is covered by the same result.
+  conditional on the inputs, so a deterministic input is covered by the same result; then the
+  same with 2048-sample segments (the leakage bias at the resonance falls with the segment).
 * ``harmonic``: the same multisines repeated for 5 periods of 1024 samples, the first dropped
   (transient), white output noise; the band at every excited line from the 4 periods.
 
@@ -119,6 +120,17 @@ def main(argv=None) -> int:
         h, m = inside(est, truth(est.f_hz))
         hits.append(h), mcs.append(m), pr.append(h.mean())
     res["welch_ms"] = summary("welch-multisine", hits, mcs, pr)
+    # the same with 4x longer segments: the shortfall at high coherence is the Hann window's
+    # leakage bias at the G11 resonance (it falls with the segment length; the band is for the
+    # random error)
+    hits, mcs, pr = [], [], []
+    for s in range(a.seeds):
+        rng = np.random.default_rng(10_000 + s)
+        y = respond(u_ms, rng, warm=500)
+        est = fr.welch_frf(u_ms[500:], y, 1.0, 4 * seg, confidence=conf)
+        h, m = inside(est, truth(est.f_hz))
+        hits.append(h), mcs.append(m), pr.append(h.mean())
+    summary("  segments 2048", hits, mcs, pr)
     # --- harmonic, 5 periods of 1024, the first skipped
     per = 1024
     tp = np.arange(per) * 0.02

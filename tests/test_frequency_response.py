@@ -206,6 +206,25 @@ def test_harmonic_on_the_simulated_log(ffad_log, capsys):
     assert np.allclose(f, np.round(f), atol=1e-6) and np.all(np.diff(np.round(f)) == 3)
 
 
+def test_identified_model_overlay(tmp_path, capsys):
+    # truth omega1 = 30 rad/s, zeta1 = 0.03 (the vehicle file: 34.6, 0.0155); the identified
+    # model's response lies in the estimate's 95 % band at more lines than the start vehicle's
+    log = tmp_path / "m.csv"
+    assert main(["simulate", "--altitude-ft", "3000", "--airspeed-fps", "60", "--maneuver", "multisine",
+                 "--surface", "delta2,delta3", "--amplitude-deg", "0.5", "--duration-s", "40", "--rate-hz", "50",
+                 "--set", "omega1=30", "--set", "zeta1=0.03", "--noise", "--seed", "2", "--out", str(log)]) == 0
+    capsys.readouterr()
+    assert main(["identify", str(log), "--free", "C_Q1_alpha,zeta1,omega1", "--json"]) == 0
+    (tmp_path / "id.json").write_text(capsys.readouterr().out)
+    runs = {}
+    for extra in ([], ["--identified", str(tmp_path / "id.json")]):
+        assert main(["frf", str(log), "--outputs", "q", "--json", *extra]) == 0
+        d = json.loads(capsys.readouterr().out)
+        runs[bool(extra)] = np.mean([p["summary"]["model_inside_band_fraction"] for p in d["frf"]])
+    assert d["identified"]["estimates_applied"]["omega1"] == pytest.approx(30.0, abs=0.2)
+    assert runs[True] > runs[False] + 0.1 and runs[True] > 0.85
+
+
 @pytest.mark.parametrize("argv, msg", [
     (["--inputs", "delta9"], "not a surface"),
     (["--outputs", "nope"], "not an output channel"),

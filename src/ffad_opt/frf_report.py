@@ -12,7 +12,7 @@ import numpy as np
 from ffad_opt import frequency_response as fr
 from ffad_opt.errors import InputError
 
-__all__ = ["FRFRequest", "Record", "record_of_log", "record_of_problem", "record_report", "frf_report", "report_text", "COHERENCE_GOOD", "EOM_OUTPUT"]
+__all__ = ["FRFRequest", "Record", "record_of_log", "record_of_problem", "record_report", "frf_report", "identified_estimates", "report_text", "COHERENCE_GOOD", "EOM_OUTPUT"]
 
 COHERENCE_GOOD = 0.6
 """Lines with multiple coherence at least this are summarised in the text (estimate vs model)."""
@@ -116,6 +116,33 @@ def record_of_problem(path, req: "FRFRequest") -> tuple[Record, str]:
     return Record(U, Y, sel_in, sel_out, 1.0 / dt, float(ref["altitude_ft"]), float(ref["airspeed_fps"]),
                   str(ref.get("surface_columns", "measured")) == "commands", {}, str(spec.data_path()),
                   tuple(notes)), str(ref["vehicle"])
+
+
+def identified_estimates(doc: Mapping, vehicle, where: str):
+    """``(vehicle with the estimates of an identify --json object, timing values, {name: value}
+    applied)``: the vehicle parameters and timing elements among ``parameters[]`` (initial-state,
+    bias and thrust-offset quantities are not model parameters and are left out)."""
+    from ffad_opt import timing
+
+    params = doc.get("parameters")
+    if not isinstance(params, list):
+        raise InputError(f"{where}: no 'parameters' list (the estimates written by identify --json)")
+    if doc.get("converged") is False:
+        raise InputError(f"{where}: the identification did not converge; its estimates are not a model to compare with")
+    tnames = set(timing.timing_names(vehicle.surfaces))
+    veh, tim = {}, {}
+    for p in params:
+        if not isinstance(p, dict) or not isinstance(p.get("name"), str):
+            continue
+        n, v = p["name"], p.get("estimate")
+        if n not in vehicle.params and n not in tnames:
+            continue
+        if not isinstance(v, (int, float)) or isinstance(v, bool) or not math.isfinite(v):
+            raise InputError(f"{where}: no finite estimate of {n!r}")
+        (tim if n in tnames else veh)[n] = float(v)
+    if veh:
+        vehicle = vehicle.with_params(veh, note=f"{where} (identification)")
+    return vehicle, {**dict(vehicle.timing), **tim}, {**veh, **tim}
 
 
 def _unit(channel: str) -> str:
@@ -321,16 +348,15 @@ def report_text(rep: dict) -> str:
         lines.append("no frequency line in the band: nothing to report")
     else:
         lines.append(f"  {'output/input':28s} {'unit':22s} {'coherent':>9s} {'|log10 est/model|':>18s} "
-                     f"{'|phase diff|':>13s} {'model in band':>14s} {'peak Hz est/model':>18s}")
+                     f"{'|phase diff|':>13s} {'model in band':>14s}")
         for p in d["frf"]:
             s = p["summary"]
             r = "-" if s["median_abs_log10_ratio_coherent"] is None else f"{s['median_abs_log10_ratio_coherent']:.3f}"
             ph = "-" if s["median_abs_phase_difference_deg_coherent"] is None else \
                 f"{s['median_abs_phase_difference_deg_coherent']:.1f} deg"
             ib = "-" if s["model_inside_band_fraction"] is None else f"{s['model_inside_band_fraction']:.0%}"
-            pk = "-" if s["peak_frequency_hz"] is None else f"{s['peak_frequency_hz']:.3g}/{s['model_peak_frequency_hz']:.3g}"
             lines.append(f"  {p['output'] + '/' + p['input']:28s} {p['unit']:22s} "
-                         f"{s['lines_coherent']:>4d}/{s['lines']:<4d} {r:>18s} {ph:>13s} {ib:>14s} {pk:>18s}")
+                         f"{s['lines_coherent']:>4d}/{s['lines']:<4d} {r:>18s} {ph:>13s} {ib:>14s}")
         lines.append("  (medians over the coherent lines; 'model in band': fraction of lines whose model response "
                      "lies in the estimate's confidence circle)")
     for note in d["notes"]:

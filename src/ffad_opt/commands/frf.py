@@ -94,15 +94,12 @@ def run(args) -> int:
     if args.identified:
         from ffad_opt.vehicle_record import read_identified_vehicle
 
-        vehicle0 = vehicle
+        from ffad_opt.frf_report import identified_estimates
+
         vehicle, summary = read_identified_vehicle(args.identified, vehicle, args.vehicle)
         doc = json.loads(Path(args.identified).read_text())
-        from ffad_opt import timing
-
-        tnames = set(timing.timing_names(vehicle0.surfaces))
-        est = {p["name"]: float(p["estimate"]) for p in doc.get("parameters", [])
-               if isinstance(p, dict) and p.get("name") in tnames and p.get("estimate") is not None}
-        timing_values = {**dict(vehicle.timing), **est}
+        vehicle, timing_values, applied = identified_estimates(doc, vehicle, f"--identified {args.identified}")
+        summary = {**summary, "estimates_applied": applied}
     else:
         timing_values = None
     req = FRFRequest(
@@ -144,6 +141,8 @@ def run(args) -> int:
             from ffad_opt.vehicle_record import record_summary_line
 
             print(record_summary_line(summary))
+            print("estimates applied to the model: " + (", ".join(f"{k} = {v:.6g}" for k, v in
+                                                                 summary["estimates_applied"].items()) or "none"))
         print(report_text(rep))
         if plot_files:
             print(f"wrote {len(plot_files)} plots to {args.plot_dir}/")
