@@ -20,10 +20,13 @@ Cases (``--seeds`` records each; every record its own seed):
   same with 2048-sample segments (the leakage bias at the resonance falls with the segment).
 * ``harmonic``: the same multisines repeated for 5 periods of 1024 samples, the first dropped
   (transient), white output noise; the band at every excited line from the 4 periods.
+* ``local-polynomial``: one period of 2048 samples from rest (the transient in the record), the
+  same noise; the band from the residual of the local fit (degree 2, 15 lines, 6 dof).
 
 Printed: per case the fraction of (record, line, output, input) inside the band, overall and by
 the multiple coherence of the line (< 0.5, 0.5-0.9, >= 0.9), with its binomial standard error
-over records; then ``coverage_welch: X`` (the random-input case) and ``coverage_harmonic: X``.
+over records; then ``coverage_welch_multisine``, ``coverage_harmonic``, ``coverage_local_polynomial`` and, last,
+``coverage_welch: X`` (the random-input case).
 Goal: within 0.93-0.97 for a 95 % band.
 
 Usage: python bench/frf_coverage.py [--seeds N] [--confidence 0.95]
@@ -148,9 +151,26 @@ def main(argv=None) -> int:
         hits.append(hit), mcs.append(mc), pr.append(hit.mean())
     print(f"harmonic: {est.n_averages} periods of {per} samples, {est.f_hz.size} excited lines")
     res["harmonic"] = summary("harmonic", hits, mcs, pr)
+    # --- local polynomial: ONE period of 2048 from rest (the transient in the record)
+    per = 2048
+    u_l = multisine(np.arange(per) * 0.02, 10.0, 2, (0.2, 24.0), start_s=0.0).T
+    hits, mcs, pr = [], [], []
+    for s in range(a.seeds):
+        rng = np.random.default_rng(30_000 + s)
+        y = respond(u_l, rng)
+        est = fr.lpm_frf(u_l, y, 1.0, 0, per, confidence=conf)
+        Ht = truth(est.f_hz)
+        ok = np.isfinite(est.H)
+        hit = (np.abs(est.H - Ht) <= est.radius)[ok]
+        mc = np.broadcast_to(est.multiple_coherence[:, :, None], est.H.shape)[ok]
+        hits.append(hit), mcs.append(mc), pr.append(hit.mean())
+    print(f"local polynomial: one period of {per} samples from rest, degree {est.settings['degree']}, "
+          f"{2 * est.settings['half_width_lines'] + 1} lines, dof {est.settings['dof']}")
+    res["lpm"] = summary("local-polynomial", hits, mcs, pr)
     print(f"wall: {time.perf_counter() - t0:.1f} s")
     print(f"coverage_welch_multisine: {res['welch_ms']:.4f}")
     print(f"coverage_harmonic: {res['harmonic']:.4f}")
+    print(f"coverage_local_polynomial: {res['lpm']:.4f}")
     print(f"coverage_welch: {res['welch']:.4f}")
     return 0
 

@@ -82,6 +82,26 @@ def test_harmonic_exact_for_periodic_steady_state():
     assert est.n_averages == 2 and np.all(np.isfinite(est.radius[np.isfinite(est.H)]))
 
 
+def test_local_polynomial_removes_the_transient():
+    # one period from rest (a transient the plain harmonic estimate leaks into every line):
+    # the local polynomial estimate is exact where G and T are polynomial over the window (FIR:
+    # G and T are trigonometric polynomials, smooth over the 15 lines); measured median 3.5e-6,
+    # 99th percentile 2.5e-3 (the band edges, where the window is one-sided) -> 1e-4 and 1e-2
+    # asserted, against the plain one-period harmonic estimate's median 3.1e-3 (asserted > 1e-3)
+    per = 1024
+    u = multisine(np.arange(per) * 0.02, 5.0, 2, (0.5, 20.0), start_s=0.0).T
+    y = _respond(u)
+    est = fr.lpm_frf(u, y, 50.0, 0, per)
+    plain = fr.harmonic_frf(u, y, 50.0, 0, per)
+    def err(e):
+        Ht = _truth(e.f_hz / 50.0)
+        ok = np.isfinite(e.H)
+        return np.abs(e.H - Ht)[ok] / np.abs(Ht)[ok]
+    assert np.median(err(est)) < 1e-4 and np.quantile(err(est), 0.99) < 1e-2
+    assert np.median(err(plain)) > 1e-3
+    assert est.settings["dof"] >= 1 and np.all(np.isfinite(est.radius[np.isfinite(est.H)]))
+
+
 def test_harmonic_refuses_overlapping_lines():
     per = 128
     t = np.arange(3 * per)
@@ -191,6 +211,20 @@ def test_ffad_psd_and_plots(ffad_log, tmp_path, capsys):
     assert 0.3 < r < 1.1
     # a second run does not overwrite without --force
     assert main(["frf", str(ffad_log), "--outputs", "q", "--inputs", "delta3", "--plot-dir", str(out)]) == 2
+
+
+def test_local_polynomial_on_the_simulated_log(ffad_log, capsys):
+    # one period with the phugoid transient: the local polynomial estimate against the exact
+    # linearised FFAD (foh).  Measured median relative error 0.18-0.50 % (the nonlinearity at
+    # 0.05 deg and the polynomial misfit at the sharp lowest lines, where the phugoid sits):
+    # median < 1 %, 90th percentile < 10 %
+    assert main(["frf", str(ffad_log), "--estimator", "lpm", "--outputs", "alpha,q,az", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["estimator"]["name"] == "local-polynomial" and d["estimator"]["dof"] >= 1
+    for p in d["frf"]:
+        m, mm = np.array(p["magnitude"]), np.array(p["model_magnitude"])
+        err = np.abs(m * np.exp(1j * np.radians(np.array(p["phase_deg"]) - np.array(p["model_phase_deg"]))) - mm) / mm
+        assert np.median(err) < 0.01 and np.quantile(err, 0.9) < 0.1, (p["output"], p["input"])
 
 
 def test_harmonic_on_the_simulated_log(ffad_log, capsys):

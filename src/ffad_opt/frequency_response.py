@@ -49,7 +49,7 @@ import numpy as np
 from ffad_opt.errors import InputError
 
 __all__ = ["WINDOWS", "HOLDS", "FRFEstimate", "equivalent_averages", "f_quantile", "band_radius",
-           "welch_frf", "harmonic_frf", "excited_lines", "state_space_frf", "hold_factor",
+           "welch_frf", "harmonic_frf", "lpm_frf", "excited_lines", "state_space_frf", "hold_factor",
            "sampled_frf", "model_output_psd", "ModelFRF", "model_frf", "phase_deg", "magnitude_band",
            "phase_halfwidth_deg"]
 
@@ -277,6 +277,90 @@ def harmonic_frf(u, y, fs_hz: float, start: int, period: int, *, skip_periods: i
                 "start_sample": start, "skip_periods": skip_periods, "resolution_hz": fs_hz / period}
     return FRFEstimate("harmonic", f, H, radius, coh, mcoh, Syy, Suu, np.ones(lines.size), int(n_per),
                        float(n_per), float(confidence), settings, input_of_line=own)
+
+
+def lpm_frf(u, y, fs_hz: float, start: int, period: int, *, skip_periods: int = 0, degree: int = 2,
+            half_width: int | None = None, confidence: float = 0.95) -> FRFEstimate:
+    """Local polynomial estimate at the excited lines of a multisine record (Pintelon, Schoukens,
+    Vandersteen, Barbe 2010, "Estimation of nonparametric noise and FRF models for multivariable
+    systems", MSSP 24): the DFT of the whole window (every whole period from ``start`` after
+    ``skip_periods``) is, at the ``2R+1`` lines around an excited line ``k``,
+    ``Y(l) = sum_j G_j(l) U_j(l) + T(l) + V(l)`` with ``G_j`` and the transient ``T`` polynomials of
+    ``degree`` in ``l - k``; the complex least-squares fit gives ``G_j(k)``, the residual the noise
+    variance (``dof = 2R+1 - (m+1)(degree+1)``) and the band ``r^2 = F_{2, 2 dof; P} s^2
+    [(K^H K)^-1]_jj``.  So one period with a transient gives an estimate, a band and a coherence."""
+    u, y = _check_arrays(u, y)
+    n, m = u.shape
+    start, period, skip_periods, degree = int(start), int(period), int(skip_periods), int(degree)
+    n_per = (n - start) // period - skip_periods
+    if start < 0 or period < 4 or n_per < 1:
+        raise InputError(f"local polynomial estimator: the record holds {max((n - start) // period, 0)} period(s) of "
+                         f"{period} samples from sample {start}; {skip_periods} skipped leaves none")
+    i0 = start + skip_periods * period
+    N = n_per * period
+    us, ys = u[i0:i0 + N], y[i0:i0 + N]
+    Uk, Yk = np.fft.rfft(us - us.mean(axis=0), axis=0), np.fft.rfft(ys - ys.mean(axis=0), axis=0)
+    owner = excited_lines(Uk)
+    nf = Uk.shape[0]
+    lines = np.nonzero(owner >= 0)[0]
+    lines = lines[(lines > 0) & (lines < nf - 1)]
+    if lines.size == 0:
+        raise InputError("local polynomial estimator: no input harmonic in the window")
+    npar = (m + 1) * (degree + 1)
+    R = int(half_width) if half_width is not None else max(int(math.ceil((npar + 6 - 1) / 2)),
+                                                           int(math.ceil((n_per * m * (degree + 1) - 1) / 2)))
+    if 2 * R + 1 - npar < 1 or 2 * R + 1 > nf - 2:
+        raise InputError(f"local polynomial estimator: {2 * R + 1} lines for {npar} coefficients per line do not fit "
+                         f"the record's {nf - 2} lines")
+    p = y.shape[1]
+    H = np.full((lines.size, p, m), np.nan, complex)
+    radius = np.full((lines.size, p, m), np.nan)
+    coh = np.full((lines.size, p, m), np.nan)
+    mcoh = np.full((lines.size, p), np.nan)
+    noise = np.full((lines.size, p), np.nan)
+    Syy = np.empty((lines.size, p))
+    Suu = np.zeros((lines.size, m, m), complex)
+    scale = 2.0 / (fs_hz * N)
+    own = owner[lines]
+    dof_min = np.inf
+    for r, k in enumerate(lines):
+        lo = min(max(1, k - R), nf - 1 - (2 * R + 1))
+        L = np.arange(lo, lo + 2 * R + 1)
+        x = (L - k) / R
+        powers = np.vander(x, degree + 1, increasing=True)                     # (2R+1, d+1)
+        # an input with fewer than degree + 1 of its lines in the window gets a lower degree
+        cols, first = [], {}
+        for j in range(m):
+            nj = int(np.sum(owner[L] == j))
+            if nj == 0:
+                continue
+            first[j] = sum(c.shape[1] for c in cols)
+            cols.append(Uk[L, j:j + 1] * powers[:, :min(degree + 1, nj)])
+        K = np.concatenate(cols + [powers + 0j], axis=1)
+        theta, _, rank, _ = np.linalg.lstsq(K, Yk[L], rcond=None)
+        dof = L.size - rank
+        if dof < 1:
+            continue
+        dof_min = min(dof_min, dof)
+        E = Yk[L] - K @ theta
+        s2 = np.sum(np.abs(E) ** 2, axis=0) / dof                             # (p,)
+        cov = np.linalg.pinv(K.conj().T @ K)
+        j = own[r]
+        c0 = first[j]
+        g = theta[c0]
+        H[r, :, j] = g
+        radius[r, :, j] = np.sqrt(f_quantile(2.0 * dof, confidence) * s2 * cov[c0, c0].real)
+        sig = np.abs(g * Uk[k, j]) ** 2
+        coh[r, :, j] = mcoh[r] = sig / (sig + s2)
+        noise[r] = scale * s2
+        Syy[r] = scale * np.abs(Yk[k]) ** 2
+        Suu[r, j, j] = scale * abs(Uk[k, j]) ** 2
+    settings = {"window": "boxcar (the whole periods as one DFT)", "period_samples": period,
+                "period_s": period / fs_hz, "start_sample": start, "skip_periods": skip_periods,
+                "resolution_hz": fs_hz / N, "degree": degree, "half_width_lines": R,
+                "dof": None if not math.isfinite(dof_min) else int(dof_min)}
+    return FRFEstimate("local-polynomial", lines * fs_hz / N, H, radius, coh, mcoh, Syy, Suu, np.ones(lines.size),
+                       int(n_per), float(n_per), float(confidence), settings, input_of_line=own)
 
 
 # ------------------------------------------------------------------------------ model side

@@ -33,7 +33,7 @@ def frf_figure(rep: dict, output: str, input: str, path) -> Path:
     est = rep["estimator"]
     db = lambda x: 20 * np.log10(np.maximum(x, 1e-300))  # noqa: E731
     lo, hi = fr.magnitude_band(H, r)
-    style = dict(marker=".", ls="none", ms=3) if est == "harmonic" else dict(lw=1.2)
+    style = dict(marker=".", ls="none", ms=3) if est != "welch-H1" else dict(lw=1.2)
     ax1.semilogx(f, db(np.abs(H)), color="C0", label=f"estimate ({est})", **style)
     if np.isfinite(r).any():
         conf = rep["json"]["estimator"]["confidence"]
@@ -54,7 +54,7 @@ def frf_figure(rep: dict, output: str, input: str, path) -> Path:
     ax2.semilogx(f, phm, color="C3", lw=1.2)
     ax2.set_ylabel("phase (deg)")
     ax3.semilogx(f, coh, color="C2", label="ordinary", **style)
-    ax3.semilogx(f, mcoh, color="k", lw=0.8, label="multiple", **({} if est != "harmonic" else dict(marker=".", ls="none", ms=2)))
+    ax3.semilogx(f, mcoh, color="k", lw=0.8, label="multiple", **({} if est == "welch-H1" else dict(marker=".", ls="none", ms=2)))
     ax3.set_ylim(0, 1.05)
     ax3.set_ylabel("coherence")
     ax3.set_xlabel("frequency (Hz)")
@@ -77,7 +77,7 @@ def psd_figure(rep: dict, output: str, path) -> Path:
     a = rep["outputs"].index(output)
     f = rep["f"]
     fig, ax = plt.subplots(figsize=(7, 4))
-    style = dict(marker=".", ls="none", ms=3) if rep["estimator"] == "harmonic" else dict(lw=1.2)
+    style = dict(marker=".", ls="none", ms=3) if rep["estimator"] != "welch-H1" else dict(lw=1.2)
     ax.loglog(f, rep["psd"][:, a], color="C0", label="measured", **style)
     ax.loglog(f, np.maximum(rep["psd_model"][:, a], 1e-300), color="C3", lw=1.0, label="model (record's inputs)")
     ax.set_xlabel("frequency (Hz)")

@@ -20,6 +20,16 @@ EOM_OUTPUT = {"altitude": "h"}
 """Log channel -> model output name where they differ (every other channel has the model's name)."""
 
 
+BAND_TEXT = {
+    "welch-H1": ("circle |H^ - H| <= r, r^2 = F(2, 2(n-q); P) (1 - multiple coherence) S_yy [S_uu^-1]_jj / (n - q) "
+                 "(Bendat & Piersol; n equivalent averages, q inputs)"),
+    "harmonic": ("circle |H^ - H| <= r, r^2 = F(2, 2(P-1); P) s^2 / (P |U_j|^2), s^2 the period-to-period scatter "
+                 "of the output DFT"),
+    "local-polynomial": ("circle |H^ - H| <= r, r^2 = F(2, 2 dof; P) s^2 [(K^H K)^-1]_jj, s^2 the residual of the "
+                         "local fit (dof = lines - coefficients)"),
+}
+
+
 @dataclass(frozen=True)
 class FRFRequest:
     inputs: Sequence[str] | None = None
@@ -227,15 +237,22 @@ def record_report(rec: Record, vehicle, req: FRFRequest, timing_values: Mapping[
         per = req.period_s if req.period_s is not None else det.get("period_s")
         t0 = req.window_start_s if req.window_start_s is not None else det.get("start_s")
         if per is None or t0 is None:
-            raise InputError("--estimator harmonic needs --period-s and --window-start-s (the log records no "
-                             "multisine window)")
+            raise InputError(f"--estimator {req.estimator} needs --period-s and --window-start-s (the log records "
+                             "no multisine window)")
         if not per > 0 or t0 < 0:
             raise InputError(f"--period-s {per:g} must be positive and --window-start-s {t0:g} non-negative")
         i0 = int(np.ceil(float(t0) * fs - 1e-6))
-        est = fr.harmonic_frf(U, Y, fs, i0, int(round(float(per) / dt)), skip_periods=req.skip_periods,
-                              confidence=req.confidence)
-        name = "harmonic: DFT of each period at the lines each input excites, averaged over periods"
-        if est.n_averages < 2:
+        if req.estimator == "lpm":
+            est = fr.lpm_frf(U, Y, fs, i0, int(round(float(per) / dt)), skip_periods=req.skip_periods,
+                             confidence=req.confidence)
+            name = ("local polynomial (Pintelon et al. 2010): DFT of the whole periods, G_j and the transient local "
+                    f"polynomials of degree {est.settings['degree']} over {2 * est.settings['half_width_lines'] + 1} "
+                    "lines about each excited line")
+        else:
+            est = fr.harmonic_frf(U, Y, fs, i0, int(round(float(per) / dt)), skip_periods=req.skip_periods,
+                                  confidence=req.confidence)
+            name = "harmonic: DFT of each period at the lines each input excites, averaged over periods"
+        if est.estimator == "harmonic" and est.n_averages < 2:
             notes.append("one period: no confidence band or coherence (they need two periods or more); the estimate "
                          "includes the transient response of the record (leakage into the excited lines)")
     band = req.band_hz
@@ -296,10 +313,7 @@ def record_report(rec: Record, vehicle, req: FRFRequest, timing_values: Mapping[
         "estimator": {"name": est.estimator, "description": name, **settings,
                       "averages": est.n_averages, "equivalent_independent_averages": est.n_effective,
                       "confidence": est.confidence,
-                      "band": ("circle |H^ - H| <= r, r^2 = F(2, 2(n-q); P) (1 - multiple coherence) S_yy [S_uu^-1]_jj "
-                               "/ (n - q) (Bendat & Piersol; n equivalent averages, q inputs)" if est.estimator != "harmonic"
-                               else "circle |H^ - H| <= r, r^2 = F(2, 2(P-1); conf) s^2 / (P |U_j|^2), s^2 the "
-                                    "period-to-period scatter of the output DFT"),
+                      "band": BAND_TEXT[est.estimator],
                       "sample_rate_hz": fs},
         "band_hz": [float(band[0]), float(band[1])],
         "inputs": inputs, "input_units": units_in, "outputs": outputs, "output_units": units_out,
@@ -311,8 +325,8 @@ def record_report(rec: Record, vehicle, req: FRFRequest, timing_values: Mapping[
                     "model": _nan_to_none(psd_model[:, a])} for a, o in enumerate(outputs)},
         "psd_note": ("measured: Welch auto-spectrum of the output (same segments and window); model: "
                      "diag(H S_uu H^H) of the model response driven by the record's inputs (no noise, no turbulence)")
-        if est.estimator != "harmonic" else
-        ("measured: one-sided density at the excited lines from the period DFTs; model: |H|^2 S_uu at the same lines"),
+        if est.estimator == "welch-H1" else
+        ("measured: one-sided density at the excited lines from the DFT; model: |H|^2 S_uu at the same lines"),
         "model": {"description": mdl.description, "timing": mdl.timing, "hold": req.hold,
                   "surface_columns": "commands" if commands else "measured",
                   "condition": dict(mdl.condition),

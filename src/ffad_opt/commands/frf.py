@@ -18,9 +18,10 @@ def add_arguments(p) -> None:
                    help="input channels, comma list (default: the log's surfaces that move)")
     p.add_argument("--outputs", metavar="CHANNELS",
                    help="output channels, comma list (default: every output in the log but altitude)")
-    p.add_argument("--estimator", choices=("welch", "harmonic"), default="welch",
+    p.add_argument("--estimator", choices=("welch", "harmonic", "lpm"), default="welch",
                    help="welch: H1 = S_yu S_uu^-1 from Welch cross-spectra (default); harmonic: DFT of each "
-                        "period of a periodic orthogonal multisine at its excited lines")
+                        "period of a periodic orthogonal multisine at its excited lines; lpm: the same lines with "
+                        "the transient and the noise from local polynomials (one period is enough)")
     p.add_argument("--segment-s", type=float, default=None,
                    help="Welch segment length, s (default: a quarter of the record, 7 segments at 50 %% overlap)")
     p.add_argument("--overlap", type=float, default=0.5, help="Welch segment overlap fraction (default 0.5)")
@@ -73,9 +74,9 @@ def run(args) -> int:
         raise InputError(f"--confidence={args.confidence:g} must be in [0.5, 1)")
     if args.skip_periods < 0:
         raise InputError(f"--skip-periods={args.skip_periods} must be non-negative")
-    if args.estimator != "harmonic" and (args.period_s is not None or args.window_start_s is not None or args.skip_periods):
-        raise InputError("--period-s, --window-start-s and --skip-periods apply to --estimator harmonic")
-    if args.estimator == "harmonic" and args.segment_s is not None:
+    if args.estimator == "welch" and (args.period_s is not None or args.window_start_s is not None or args.skip_periods):
+        raise InputError("--period-s, --window-start-s and --skip-periods apply to --estimator harmonic or lpm")
+    if args.estimator != "welch" and args.segment_s is not None:
         raise InputError("--segment-s applies to --estimator welch")
     if (args.log is None) == (args.problem is None):
         raise InputError("give a flight log LOG or --problem P.toml (one of them)")
