@@ -60,6 +60,8 @@ WRITERS = {
     "identify --plot": ("iplots/identify_fit.png", make_log,
                         lambda t, i, o: ["identify", str(i), "--plot", str(o.parent)]),
     "identify --residuals-out": ("res.csv", make_log, lambda t, i, o: ["identify", str(i), "--residuals-out", str(o)]),
+    "frf --plot-dir": ("frplots/frf_q_delta3.png", make_log,
+                       lambda t, i, o: ["frf", str(i), "--outputs", "q", "--plot-dir", str(o.parent)]),
     "flutter-boundary --csv": ("out.csv", make_vehicle,
                                lambda t, i, o: ["flutter-boundary", "--vehicle", str(i), "--altitudes-ft", "3000",
                                                 "--speed-range-kt", "40:60", "--csv", str(o)]),
