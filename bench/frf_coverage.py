@@ -22,6 +22,8 @@ Cases (``--seeds`` records each; every record its own seed):
   (transient), white output noise; the band at every excited line from the 4 periods.
 * ``local-polynomial``: one period of 2048 samples from rest (the transient in the record), the
   same noise; the band from the residual of the local fit (degree 2, 15 lines, 6 dof).
+* ``lpm-record``: the whole-record local polynomial estimate (every line, every input) of 2048
+  samples of the correlated random inputs from rest, the same noise.
 
 Printed: per case the fraction of (record, line, output, input) inside the band, overall and by
 the multiple coherence of the line (< 0.5, 0.5-0.9, >= 0.9), with its binomial standard error
@@ -167,10 +169,25 @@ def main(argv=None) -> int:
     print(f"local polynomial: one period of {per} samples from rest, degree {est.settings['degree']}, "
           f"{2 * est.settings['half_width_lines'] + 1} lines, dof {est.settings['dof']}")
     res["lpm"] = summary("local-polynomial", hits, mcs, pr)
+    # --- local polynomial over a whole record of random inputs (no period, every line and input)
+    hits, mcs, pr = [], [], []
+    for s in range(a.seeds):
+        rng = np.random.default_rng(40_000 + s)
+        w = rng.standard_normal((2048, 2))
+        u = np.column_stack([ss.lfilter([1.0], [1.0, -0.5], w[:, 0]), w[:, 1]])
+        u[:, 1] += 0.5 * u[:, 0]
+        y = respond(u, rng)
+        est = fr.lpm_frf_record(u, y, 1.0, confidence=conf)
+        h, m = inside(est, truth(est.f_hz))
+        hits.append(h), mcs.append(m), pr.append(h.mean())
+    print(f"local polynomial, whole record of 2048 random-input samples from rest, {2 * est.settings['half_width_lines'] + 1} "
+          f"lines, dof {est.settings['dof']}")
+    res["lpm_rec"] = summary("lpm-record", hits, mcs, pr)
     print(f"wall: {time.perf_counter() - t0:.1f} s")
     print(f"coverage_welch_multisine: {res['welch_ms']:.4f}")
     print(f"coverage_harmonic: {res['harmonic']:.4f}")
     print(f"coverage_local_polynomial: {res['lpm']:.4f}")
+    print(f"coverage_local_polynomial_record: {res['lpm_rec']:.4f}")
     print(f"coverage_welch: {res['welch']:.4f}")
     return 0
 

@@ -102,6 +102,20 @@ def test_local_polynomial_removes_the_transient():
     assert est.settings["dof"] >= 1 and np.all(np.isfinite(est.radius[np.isfinite(est.H)]))
 
 
+def test_local_polynomial_any_inputs_whole_record():
+    # correlated random inputs (no multisine, no period), one record from rest, noise-free: every
+    # line, every input; measured median 3.6e-7, 99th percentile 8.5e-6, max 7.8e-4 (asserted
+    # 1e-5, 1e-4, 1e-2): G and the transient of an FIR are smooth over the 15-line window
+    rng = np.random.default_rng(1)
+    w = rng.standard_normal((2048, 2))
+    u = np.column_stack([w[:, 0], 0.5 * w[:, 0] + w[:, 1]])
+    est = fr.lpm_frf_record(u, _respond(u), 50.0)
+    Ht = _truth(est.f_hz / 50.0)
+    assert np.all(np.isfinite(est.H)) and est.settings["dof"] == 6
+    err = np.abs(est.H - Ht) / np.abs(Ht)
+    assert np.median(err) < 1e-5 and np.quantile(err, 0.99) < 1e-4 and err.max() < 1e-2
+
+
 def test_harmonic_refuses_overlapping_lines():
     per = 128
     t = np.arange(3 * per)
@@ -292,3 +306,10 @@ def test_geri_record_problem(capsys, tmp_path):
     assert abs(d["estimator"]["sample_rate_hz"] - 1 / 0.006591796875) < 1e-9
     mc = np.array(d["multiple_coherence"]["q"], float)
     assert np.all((mc >= 0) & (mc <= 1)) and mc.max() > 0.5     # the record's q is coherent in places
+    # the record is not an integer number of multisine periods: harmonic refused, the whole-record
+    # local polynomial estimate applies (4x the Welch resolution: 1/12.39 s)
+    assert main(["frf", "--problem", "problems/geri/raw-source-conditioning.toml", "--estimator", "lpm",
+                 "--band-hz", "0.5:18.5", "--outputs", "q", "--inputs", "delta_mid", "--json"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["estimator"]["name"] == "local-polynomial"
+    assert d["estimator"]["resolution_hz"] == pytest.approx(1 / (1879 * 0.006591796875), rel=1e-12)

@@ -49,7 +49,7 @@ import numpy as np
 from ffad_opt.errors import InputError
 
 __all__ = ["WINDOWS", "HOLDS", "FRFEstimate", "equivalent_averages", "f_quantile", "band_radius",
-           "welch_frf", "harmonic_frf", "lpm_frf", "excited_lines", "state_space_frf", "hold_factor",
+           "welch_frf", "harmonic_frf", "lpm_frf", "lpm_frf_record", "excited_lines", "state_space_frf", "hold_factor",
            "sampled_frf", "model_output_psd", "ModelFRF", "model_frf", "phase_deg", "magnitude_band",
            "phase_halfwidth_deg"]
 
@@ -361,6 +361,57 @@ def lpm_frf(u, y, fs_hz: float, start: int, period: int, *, skip_periods: int = 
                 "dof": None if not math.isfinite(dof_min) else int(dof_min)}
     return FRFEstimate("local-polynomial", lines * fs_hz / N, H, radius, coh, mcoh, Syy, Suu, np.ones(lines.size),
                        int(n_per), float(n_per), float(confidence), settings, input_of_line=own)
+
+
+def lpm_frf_record(u, y, fs_hz: float, *, degree: int = 2, half_width: int | None = None,
+                   confidence: float = 0.95) -> FRFEstimate:
+    """The local polynomial estimate of :func:`lpm_frf` for **any** inputs over the whole record
+    (no period, no excited lines): at every DFT line ``k`` the ``2R+1`` lines about it give
+    ``G_j(k)`` of every input (the inputs need only differ locally: ``K`` of full rank), the
+    transient and the noise variance; the band is ``r^2 = F_{2, 2 dof; P} s^2 [(K^H K)^-1]_jj``
+    and the coherence ``|sum_j G_j U_j|^2 / (|sum_j G_j U_j|^2 + s^2)`` at the line."""
+    u, y = _check_arrays(u, y)
+    n, m = u.shape
+    p = y.shape[1]
+    degree = int(degree)
+    Uk, Yk = np.fft.rfft(u - u.mean(axis=0), axis=0), np.fft.rfft(y - y.mean(axis=0), axis=0)
+    nf = Uk.shape[0]
+    npar = (m + 1) * (degree + 1)
+    R = int(half_width) if half_width is not None else int(math.ceil((npar + 6 - 1) / 2))
+    if 2 * R + 1 - npar < 1 or 2 * R + 1 > nf - 2:
+        raise InputError(f"local polynomial estimator: {2 * R + 1} lines for {npar} coefficients per line do not fit "
+                         f"the record's {nf - 2} lines")
+    lines = np.arange(1, nf - 1)
+    H = np.full((lines.size, p, m), np.nan, complex)
+    radius = np.full((lines.size, p, m), np.nan)
+    coh = np.full((lines.size, p, m), np.nan)
+    mcoh = np.full((lines.size, p), np.nan)
+    scale = 2.0 / (fs_hz * n)
+    Syy = scale * np.abs(Yk[lines]) ** 2
+    Suu = scale * np.einsum("fi,fj->fij", Uk[lines], np.conj(Uk[lines]))
+    dof_min = np.inf
+    for r, k in enumerate(lines):
+        lo = min(max(1, k - R), nf - 1 - (2 * R + 1))
+        L = np.arange(lo, lo + 2 * R + 1)
+        powers = np.vander((L - k) / R, degree + 1, increasing=True)
+        K = np.concatenate([Uk[L, j:j + 1] * powers for j in range(m)] + [powers + 0j], axis=1)
+        theta, _, rank, sv = np.linalg.lstsq(K, Yk[L], rcond=None)
+        dof = L.size - rank
+        if rank < npar or dof < 1:
+            continue
+        dof_min = min(dof_min, dof)
+        s2 = np.sum(np.abs(Yk[L] - K @ theta) ** 2, axis=0) / dof
+        cov = np.linalg.inv(K.conj().T @ K)
+        g = theta[[j * (degree + 1) for j in range(m)]]                  # (m, p)
+        H[r] = g.T
+        cj = np.array([cov[j * (degree + 1), j * (degree + 1)].real for j in range(m)])
+        radius[r] = np.sqrt(f_quantile(2.0 * dof, confidence) * s2[:, None] * cj[None, :])
+        sig = np.abs(g.T @ Uk[k]) ** 2
+        mcoh[r] = sig / (sig + s2)
+    settings = {"window": "boxcar (the whole record as one DFT)", "resolution_hz": fs_hz / n, "degree": degree,
+                "half_width_lines": R, "dof": None if not math.isfinite(dof_min) else int(dof_min)}
+    return FRFEstimate("local-polynomial", lines * fs_hz / n, H, radius, coh, mcoh, Syy, Suu, np.ones(lines.size),
+                       1, 1.0, float(confidence), settings)
 
 
 # ------------------------------------------------------------------------------ model side

@@ -236,6 +236,12 @@ def record_report(rec: Record, vehicle, req: FRFRequest, timing_values: Mapping[
     else:
         per = req.period_s if req.period_s is not None else det.get("period_s")
         t0 = req.window_start_s if req.window_start_s is not None else det.get("start_s")
+    if req.estimator == "lpm" and (per is None or t0 is None):
+        est = fr.lpm_frf_record(U, Y, fs, confidence=req.confidence)
+        name = ("local polynomial over the whole record (no multisine window known: every line, every input; "
+                f"G_j and the transient polynomials of degree {est.settings['degree']} over "
+                f"{2 * est.settings['half_width_lines'] + 1} lines, Pintelon et al. 2010)")
+    elif req.estimator != "welch":
         if per is None or t0 is None:
             raise InputError(f"--estimator {req.estimator} needs --period-s and --window-start-s (the log records "
                              "no multisine window)")
@@ -350,9 +356,12 @@ def report_text(rep: dict) -> str:
                      f"({e['nperseg']} samples, resolution {e['resolution_hz']:.4g} Hz), {e['overlap']:.0%} overlap, "
                      f"{e['detrend']} detrend per segment: {e['averages']} averages, "
                      f"{e['equivalent_independent_averages']:.2f} equivalent independent")
-    else:
+    elif "period_s" in e:
         lines.append(f"estimator: {e['description']}; period {e['period_s']:.5g} s, {e['averages']} period(s) "
-                     f"after skipping {e['skip_periods']}, resolution {e['resolution_hz']:.4g} Hz")
+                     f"after skipping {e['skip_periods']}, resolution {e['resolution_hz']:.4g} Hz"
+                     + (f", {e['dof']} dof" if e.get("dof") else ""))
+    else:
+        lines.append(f"estimator: {e['description']}; resolution {e['resolution_hz']:.4g} Hz, {e['dof']} dof")
     lines.append(f"band: {e['confidence']:.0%} confidence circle, {e['band']}")
     lines.append(f"model: {m['description']}; timing elements: {m['timing']}; hold {m['hold']} "
                  f"(surface columns: {m['surface_columns']})")
