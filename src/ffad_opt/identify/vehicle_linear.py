@@ -170,12 +170,6 @@ class TimedLinear:
         return [float(np.asarray(p, float)[k]) for _, k in self.delays]
 
 
-def _specific_name(shared: str, target: str) -> str:
-    from ffad_opt.timing import _specific
-
-    return _specific(shared, target)
-
-
 def timed_linear_model(base, values: Mapping[str, float], free, dt: float, commands: bool,
                        bounds: Mapping[str, tuple] | None = None) -> TimedLinear:
     """``base`` (:func:`linear_vehicle_model`) with the timing ``values`` (vehicle file, then the
@@ -205,7 +199,7 @@ def timed_linear_model(base, values: Mapping[str, float], free, dt: float, comma
         values = {k: (0.0 if k in input_names else v) for k, v in values.items()}
     delays = {}
     for sname in surfaces:
-        d = _specific_name("input_delay_s", sname)
+        d = T.specific_name("input_delay_s", sname)
         d = d if d in values or d in free_t else "input_delay_s"
         if values.get(d, 0.0) > 0 or d in free_t:
             delays[sname] = d
@@ -409,8 +403,12 @@ def identify_linear(spec, vehicle) -> LinearIdentification:
                  estimate_x0=spec.estimate_x0, output_bias=spec.output_bias, outputs=spec.outputs,
                  weights=dict(spec.weights) or None, bounds=spec.bounds or None, simulator=sim)
     build_s = time.perf_counter() - t_build
-    t0 = time.perf_counter()
     start = dict(spec.start)
+    # the fit of the start model (every parameter at its start value), for comparison
+    p_start = prob.p_base.copy()
+    p_start[prob.p_idx] = [start[n] for n in spec.free]
+    fit_start = fit_quality(prob.Z, sim.simulate(prob.x0_base, prob.U, p_start)[:, prob.out_idx], prob.outputs)
+    t0 = time.perf_counter()
     if spec.method == "oem":
         res = estimate(model, t, Uin, Z, spec.free, start=start, problem=prob, max_iter=spec.max_iter,
                        tol=spec.tol, method=spec.optimizer)
@@ -431,5 +429,6 @@ def identify_linear(spec, vehicle) -> LinearIdentification:
         if f"bias_{o}" in res.params:
             Ysim[:, j] += res.params[f"bias_{o}"].value
     fit = fit_quality(prob.Z, Ysim, prob.outputs)
+    fit["start"] = {"outputs": fit_start["outputs"], "r2_mean": fit_start["r2_mean"]}
     return LinearIdentification(res, t, prob.Z, Ysim, fit, model, prob, op, ref, sim.substeps, False, build_s,
                                 identify_s, tuple(notes), p_full=p, abcd=tl.abcd, delays=tl.delays)
