@@ -194,6 +194,8 @@ def test_ffad_estimate_matches_the_linear_model(ffad_log, capsys):
     d = json.loads(capsys.readouterr().out)
     assert d["estimator"]["name"] == "welch-H1" and d["estimator"]["window"] == "hann"
     assert d["inputs"] == ["delta2", "delta3", "delta4"] and d["band_hz"] == [0.1, 8.0]
+    for p in d["frf"]:   # the estimate's phase is on the model's branch: within 180 deg of it
+        assert np.all(np.abs(np.array(p["phase_deg"]) - np.array(p["model_phase_deg"])) <= 180 + 1e-9)
     assert d["estimator"]["averages"] == 7
     for p in d["frf"]:
         m, mm = np.array(p["magnitude"]), np.array(p["model_magnitude"])
@@ -288,9 +290,14 @@ def test_bad_input_one_line_exit_2(ffad_log, capsys, argv, msg):
     assert len(err) == 1 and msg in err[0] and err[0].startswith("ffad-opt frf: error:")
 
 
-def test_no_log_nor_problem(capsys):
+def test_no_log_nor_problem(capsys, ffad_log):
     assert main(["frf"]) == 2
     assert "give a flight log" in capsys.readouterr().err
+    assert main(["frf", str(ffad_log), "--problem", "problems/geri/raw-source-conditioning.toml"]) == 2
+    assert "one of them" in capsys.readouterr().err
+    assert main(["frf", "--problem", "problems/geri/nope.toml"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "not found" in err[0]
 
 
 @pytest.mark.skipif(not GERI.is_file(), reason="../shared/data/geri not present")

@@ -296,7 +296,9 @@ def record_report(rec: Record, vehicle, req: FRFRequest, timing_values: Mapping[
             pairs.append({
                 "output": o, "input": i, "unit": f"{units_out[a]} per {units_in[b]}",
                 "frequency_hz": _nan_to_none(f[sel]),
-                "magnitude": _nan_to_none(np.abs(h)), "phase_deg": _nan_to_none(fr.phase_deg(h) if h.size else h.real),
+                # the estimate's phase on the model's branch (a noisy estimate does not unwrap reliably)
+                "magnitude": _nan_to_none(np.abs(h)),
+                "phase_deg": _nan_to_none(fr.phase_deg(hm) + np.degrees(np.angle(h / hm)) if h.size else h.real),
                 "magnitude_lo": _nan_to_none(lo[sel, a, b]), "magnitude_hi": _nan_to_none(hi[sel, a, b]),
                 "phase_halfwidth_deg": _nan_to_none(ph_half[sel, a, b]),
                 "ordinary_coherence": _nan_to_none(coh[sel, a, b]),
