@@ -1,4 +1,4 @@
-"""Frequency-response estimates and the model FRF (ffad_opt.frequency_response, ffad-opt frf)."""
+"""Frequency-response estimates and the model FRF (ffad_opt.frequency_response, ffad_opt.model_frf, ffad-opt frf)."""
 from __future__ import annotations
 
 import json
@@ -11,6 +11,7 @@ import scipy.signal as ss
 import scipy.stats
 
 from ffad_opt import frequency_response as fr
+from ffad_opt import model_frf as mf
 from ffad_opt.cli import main
 from ffad_opt.maneuvers import multisine
 
@@ -129,7 +130,7 @@ def test_state_space_frf_is_scipys():
     B, C, D = np.array([[0.0], [25.0]]), np.array([[1.0, 0.0]]), np.array([[0.1]])
     f = np.linspace(0.05, 5, 50)
     _, h = ss.freqresp((A, B, C, D), w=2 * np.pi * f)
-    assert np.allclose(fr.state_space_frf(A, B, C, D, f)[:, 0, 0], h, rtol=1e-12)
+    assert np.allclose(mf.state_space_frf(A, B, C, D, f)[:, 0, 0], h, rtol=1e-12)
 
 
 def test_model_frf_timing_elements_are_their_transfer_functions():
@@ -144,8 +145,8 @@ def test_model_frf_timing_elements_are_their_transfer_functions():
         pytest.skip("problems/geri.toml has no [timing] on this branch")
     f = np.array([0.5, 2.0, 7.0, 15.0])
     ins, outs = ["delta_mid"], ["q", "accel_cb_fwd"]
-    with_t = fr.model_frf(v, 1000.0, 75.46, ins, outs, tv, commands=True).response(f)
-    none = fr.model_frf(v, 1000.0, 75.46, ins, outs, {}, commands=True).response(f)
+    with_t = mf.model_frf(v, 1000.0, 75.46, ins, outs, tv, commands=True).response(f)
+    none = mf.model_frf(v, 1000.0, 75.46, ins, outs, {}, commands=True).response(f)
     s = 2j * np.pi * f
     om, ze = tv["servo_omega_delta_mid_radps"], tv["servo_zeta_delta_mid"]
     servo = om ** 2 / (s ** 2 + 2 * ze * om * s + om ** 2) * np.exp(-s * tv["input_delay_delta_mid_s"])
@@ -153,7 +154,7 @@ def test_model_frf_timing_elements_are_their_transfer_functions():
         wc = 2 * np.pi * tv[f"sensor_filter_{grp}_hz"]
         assert np.allclose(with_t[:, k, 0] / none[:, k, 0], servo * wc / (s + wc), rtol=1e-9)
     # measured surfaces (not commands): the input elements do not act, as in identify
-    meas = fr.model_frf(v, 1000.0, 75.46, ins, ["q"], tv, commands=False).response(f)
+    meas = mf.model_frf(v, 1000.0, 75.46, ins, ["q"], tv, commands=False).response(f)
     wc = 2 * np.pi * tv["sensor_filter_body_hz"]
     assert np.allclose(meas[:, 0, 0] / none[:, 0, 0], wc / (s + wc), rtol=1e-9)
 
@@ -165,13 +166,13 @@ def test_foh_factor_of_a_sampled_record():
     K = lambda f: np.full((np.size(f), 1, 1), 2.0 + 0j)  # noqa: E731
     f = np.linspace(0.1, 20, 30)
     x = f / 50.0
-    n = np.arange(fr.IMAGES + 1, 100000)
+    n = np.arange(mf.IMAGES + 1, 100000)
     bound = np.sin(np.pi * x) ** 2 / np.pi ** 2 * np.array([np.sum(1 / (n - xi) ** 2 + 1 / (n + xi) ** 2) for xi in x])
-    got = fr.sampled_frf(K, f, 50.0, "foh")[:, 0, 0]
+    got = mf.sampled_frf(K, f, 50.0, "foh")[:, 0, 0]
     assert np.all(np.abs(got.imag) < 1e-12) and np.all(got.real <= 2.0 + 1e-12)
     assert np.all(2.0 - got.real <= 2.0 * bound * 1.001)
     assert np.all(2.0 - got.real >= 0.9 * 2.0 * bound)          # and the images are summed, not dropped
-    assert np.allclose(fr.sampled_frf(K, f, 50.0, "none")[:, 0, 0], 2.0, rtol=0)
+    assert np.allclose(mf.sampled_frf(K, f, 50.0, "none")[:, 0, 0], 2.0, rtol=0)
 
 
 @pytest.fixture(scope="module")

@@ -1,5 +1,5 @@
 """The ``frf`` report of one flight log: channel choice, estimate (:mod:`ffad_opt.frequency_response`),
-the model response at the record's condition, power spectra, the JSON object and the text."""
+the model response (:mod:`ffad_opt.model_frf`) at the record's condition, power spectra, the JSON object and the text."""
 from __future__ import annotations
 
 import json
@@ -10,6 +10,7 @@ from typing import Mapping, Sequence
 import numpy as np
 
 from ffad_opt import frequency_response as fr
+from ffad_opt import model_frf as mf
 from ffad_opt.errors import InputError
 
 __all__ = ["FRFRequest", "Record", "record_of_log", "record_of_problem", "record_report", "frf_report", "identified_estimates", "report_text", "COHERENCE_GOOD", "EOM_OUTPUT"]
@@ -273,12 +274,12 @@ def record_report(rec: Record, vehicle, req: FRFRequest, timing_values: Mapping[
         raise InputError("the log has no altitude / airspeed channel for the model's condition: give "
                          "--altitude-ft and --airspeed-fps")
     commands = rec.commands
-    mdl = fr.model_frf(vehicle, alt, V, inputs, [EOM_OUTPUT.get(o, o) for o in outputs], timing_values, commands)
+    mdl = mf.model_frf(vehicle, alt, V, inputs, [EOM_OUTPUT.get(o, o) for o in outputs], timing_values, commands)
     f = est.f_hz[keep]
-    Hm = fr.sampled_frf(mdl.response, f, fs, req.hold)
+    Hm = mf.sampled_frf(mdl.response, f, fs, req.hold)
     H, rad, coh, mcoh = est.H[keep], est.radius[keep], est.coherence[keep], est.multiple_coherence[keep]
     Suu = est.Suu[keep]
-    psd_model = fr.model_output_psd(Hm, Suu)
+    psd_model = mf.model_output_psd(Hm, Suu)
     lo, hi = fr.magnitude_band(H, rad)
     ph_half = fr.phase_halfwidth_deg(H, rad)
     units_in = [_unit(i) for i in inputs]
