@@ -239,17 +239,30 @@ class _NativeStdoutToStderr:
         return False
 
 
+def _vehicle_family(spec) -> bool:
+    """True when the model is identified by the vehicle pipeline: no problem file, or a model
+    name registered as a ``pipeline = "vehicle"`` plug-in (``ffad``, ffad_opt.identify.model_registry)."""
+    if spec is None:
+        return True
+    if spec.model_definition is not None:
+        return False
+    from ffad_opt.identify.model_registry import pipeline_of
+
+    return pipeline_of(spec.model) == "vehicle"
+
+
 def run(args) -> int:
     import sys
 
     _check_args(args)
     spec = _load_spec(args)
     args.log = args.logs[0] if len(args.logs) == 1 else (", ".join(args.logs) or None)
-    if spec is None or spec.model == "ffad":   # problem-file records: problem_segments.load_segments
+    vehicle_family = _vehicle_family(spec)
+    if vehicle_family:   # problem-file records: problem_segments.load_segments
         _check_distinct_logs(args.logs)
     writes = _outputs(args, spec)
     with _NativeStdoutToStderr(bool(args.json)):
-        if spec is None or spec.model == "ffad":
+        if vehicle_family:
             if args.start not in (None, "given"):
                 from ffad_opt.errors import InputError
 
@@ -442,7 +455,7 @@ def _refuse_other_record(path):
 
     p = Path(path)
     if p.suffix.lower() == ".asc":
-        from ffad_opt.identify.hfb320 import read_asc
+        from ffad_opt.identify.records import read_asc
 
         try:
             rec = read_asc(p)
@@ -607,10 +620,12 @@ def _run_generic(args, spec):
         info["segments"] = [{"name": nm, "samples": int(n)} for nm, n in zip(res.segment_names, res.lengths)]
     # the problem file's [outputs] units (optional), shown as they are (no conversion)
     out_units = dict(getattr(spec, "output_units", {}))
+    defn = spec.model_definition   # a model as data: its parameter units where the problem file has none
     units = {o: (1.0, u, u) for o, u in out_units.items()}
-    # parameter units from the problem file ([parameters] name = {unit = ...}); an initial state
-    # or output bias has the unit of the output of the same name
-    param_units = {p.name: p.unit for p in spec.parameters if p.unit}
+    # parameter units from the problem file ([parameters] name = {unit = ...}), else the model's;
+    # an initial state or output bias has the unit of the output of the same name
+    param_units = {p.name: p.unit or (defn.unit_of(p.name) if defn is not None else "") for p in spec.parameters}
+    param_units = {k: u for k, u in param_units.items() if u}
     param_units.update({f"x0_{o}": u for o, u in out_units.items()})
     param_units.update({f"bias_{o}": u for o, u in out_units.items()})
     return dict(result=res, ms=ms, t=t, info=info, notes=[], units=units, param_units=param_units,
