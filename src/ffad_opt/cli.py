@@ -23,6 +23,7 @@ COMMANDS = (
     "envelope",
     "design_input",
     "convert",
+    "frf",
     "reproduce",
 )
 
