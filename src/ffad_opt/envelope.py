@@ -82,11 +82,19 @@ class StepPrediction:
     classical: dict                  # genesis -> {name: Extrapolation}
     test_points: list = field(default_factory=list)
     identify_s: float = 0.0
+    #: the adequacy verdict of the joint identification (``{adequate, tests}``,
+    #: :mod:`ffad_opt.identify.adequacy`); also on every point of ``points``
+    adequacy: dict | None = None
+
+    @property
+    def adequate(self) -> bool | None:
+        return None if self.adequacy is None else self.adequacy.get("adequate")
 
     def as_dict(self) -> dict:
         cl = {g: {n: e.as_dict() for n, e in c.items()} for g, c in self.classical.items()}
         return {"k": self.k, "logs": list(self.logs), "estimates": dict(self.estimates),
-                "stderr": dict(self.stderr), "converged": self.converged, "prediction": self.points,
+                "stderr": dict(self.stderr), "converged": self.converged, "adequacy": self.adequacy,
+                "prediction": self.points,
                 "classical": cl.get("eta1", {}), "classical_bt": cl.get("eta2", {}),
                 "test_points": [t.as_dict() for t in self.test_points], "identify_s": self.identify_s}
 
@@ -105,12 +113,17 @@ class EnvelopeResult:
     units: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     elapsed_s: float = 0.0
+    #: considered parameters (prior, not estimated): name -> {prior_sd, unit, source}
+    considered: dict = field(default_factory=dict)
 
     def as_dict(self) -> dict:
         return {"vehicle": self.vehicle, "free": list(self.free),
                 "free_units": {n: self.units.get(n, "-") for n in self.free}, "altitude_ft": self.altitude_ft,
                 "confidence": self.confidence, "covariance": self.covariance,
-                "interval_method": "delta method, exact implicit-function sensitivities of the boundary",
+                "interval_method": "delta method, exact implicit-function sensitivities of the boundary"
+                + ("; plus the considered parameters (Schmidt consider covariance of the estimates and their direct "
+                   "effect)" if self.considered else ""),
+                "considered": dict(self.considered),
                 "branches": {g: BRANCHES[g] for g in self.default} or dict(BRANCHES),
                 "test_points": [t.as_dict() for t in self.test_points],
                 "steps": [s.as_dict() for s in self.steps], "default_model": self.default,
@@ -135,6 +148,7 @@ class EnvelopeResult:
             if p is not None:
                 lo, hi = p["speed_ktas_interval"]
                 e["model_interval_covers_truth"] = bool(lo <= t["speed_ktas"] <= hi)
+                e["model_adequate"] = s.adequate
             for n, x in c.items():
                 e[f"{n}_kt"] = self._err(x.speed_ktas)
             out.append(e)
@@ -236,8 +250,52 @@ def _classical(points: Sequence[TestPoint], altitude_ft: float) -> dict:
     return out
 
 
+def consider_point(d: dict, s_theta: dict, s_c, consider, z: float, altitude_ft: float, top: int = 5) -> None:
+    """Widen the point dict ``d`` (speed, ``speed_ktas_stderr`` of the estimates, their
+    sensitivities ``s_theta``: name -> kt per unit) by the considered parameters: ``s_c`` the
+    direct flutter-speed (kt) and frequency sensitivities to them (:class:`~.flutter.sensitivity.PointSensitivity`),
+    ``consider`` the :class:`~ffad_opt.identify.consider.ConsiderSensitivity` of the estimates.
+    ``var = g_theta' C g_theta + sum_j (g_cj sd_j)^2``, ``g_c = direct + g_theta' D``.  The
+    point's interval and stderr become the total ones; ``variance`` splits them and names the
+    largest contributors; the estimated-only interval stays as ``speed_ktas_interval_estimated``."""
+    from ffad_opt import atmosphere
+
+    gt = np.array([s_theta[n] for n in consider.free])
+    direct = np.asarray(s_c.dspeed_fps, float) * FPS_TO_KT
+    gc = direct + gt @ consider.D
+    contrib = (gc * consider.sd) ** 2
+    var_e = float(d["speed_ktas_stderr"]) ** 2
+    var_c = float(np.sum(contrib))
+    sd = math.sqrt(var_e + var_c)
+    v = float(d["speed_ktas"])
+    wt = None
+    if "frequency_radps_sensitivity" in d:
+        wt = np.array([d["frequency_radps_sensitivity"][n] for n in consider.free])
+    gw = np.asarray(s_c.dfrequency_radps, float) + (wt @ consider.D if wt is not None else 0.0)
+    var_w = float(np.sum((gw * consider.sd) ** 2))
+    sw = math.sqrt(float(d["frequency_radps_stderr"]) ** 2 + var_w)
+    r = math.sqrt(float(atmosphere.density_ratio(altitude_ft)))
+    d["speed_ktas_interval_estimated"] = list(d["speed_ktas_interval"])
+    d["speed_ktas_stderr_estimated"] = float(d["speed_ktas_stderr"])
+    d["speed_ktas_interval"] = [v - z * sd, v + z * sd]
+    d["speed_keas_interval"] = [(v - z * sd) * r, (v + z * sd) * r]
+    d["speed_ktas_stderr"] = sd
+    w = float(d["frequency_radps"])
+    d["frequency_radps_interval"] = [w - z * sw, w + z * sw]
+    d["frequency_radps_stderr"] = sw
+    order = np.argsort(-contrib)[:top]
+    d["variance"] = {
+        "speed_ktas2": {"estimated": var_e, "considered": var_c, "total": var_e + var_c},
+        "considered_fraction": var_c / (var_e + var_c) if var_e + var_c > 0 else 0.0,
+        "largest_considered": [{"name": consider.names[j], "prior_sd": float(consider.sd[j]),
+                                "dspeed_ktas_direct": float(direct[j]), "dspeed_ktas_total": float(gc[j]),
+                                "variance_ktas2": float(contrib[j]),
+                                "fraction_of_total": float(contrib[j] / (var_e + var_c)) if var_e + var_c > 0 else 0.0}
+                               for j in order if contrib[j] > 0]}
+
+
 def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 120.0), confidence: float = 0.95,
-                    kind: str = "corrected", notes: list | None = None):
+                    kind: str = "corrected", notes: list | None = None, consider=None):
     """Flutter points of the identified vehicle (``vehicle`` with the first ``len(free)``
     estimates of ``result``, an identification result) at ``altitude_ft`` with delta-method
     intervals from its ``kind`` covariance (``corrected`` / ``cramer-rao``; nuisance quantities
@@ -245,7 +303,7 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
     (:func:`~ffad_opt.flutter.uncertainty.interval_checks`) gets ``interval_warnings`` in its point
     dict; those warnings and the branches already unstable at the lower range limit are appended to
     ``notes`` when given."""
-    from ffad_opt.flutter.uncertainty import IdentifiedParameters, uncertain_boundary
+    from ffad_opt.flutter.uncertainty import IdentifiedParameters, normal_quantile, uncertain_boundary
 
     nf = len(free)
     est = np.asarray(result.values[:nf], float)
@@ -267,6 +325,7 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
     other = None if other is None else np.asarray(other, float)[:nf, :nf]
     okey = "speed_ktas_stderr_" + ("cramer_rao" if kind == "corrected" else "corrected")
     out = {}
+    bsc = None
     for p, iv in zip(res.points, ub.intervals):
         if p.genesis_mode in BRANCHES and p.genesis_mode not in out:
             d = _point_dict(p)
@@ -277,9 +336,17 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
             if other is not None and np.all(np.isfinite(other)):
                 g = np.array([iv.speed_ktas_sensitivity[n] for n in free])
                 d[okey] = float(np.sqrt(max(float(g @ other @ g), 0.0)))
+            d["frequency_radps_sensitivity"] = iv.frequency_radps_sensitivity
             if iv.warnings:
                 d["interval_warnings"] = list(iv.warnings)
             out[p.genesis_mode] = d
+            if consider is not None:
+                if bsc is None:
+                    from ffad_opt.flutter.sensitivity import BoundarySensitivity
+
+                    bsc = BoundarySensitivity(solver.fm, consider.names)
+                consider_point(d, iv.speed_ktas_sensitivity, bsc.all([p])[0], consider,
+                               normal_quantile(confidence), float(altitude_ft))
     if notes is not None:
         notes += [w for w in ub.warnings() if w not in notes] + [r.describe() for r in res.range_limits]
     return out, dict(zip(free, map(float, np.sqrt(np.clip(np.diag(C), 0, None)))))
@@ -288,7 +355,8 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
 def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = None,
              speed_range_kt=(30.0, 120.0), confidence: float = 0.95, covariance: str = "corrected",
              jit: str = "auto", progress=None, names: Sequence[str] | None = None,
-             identify_options: dict | None = None, truth=None, accept_unconverged: bool = False) -> EnvelopeResult:
+             identify_options: dict | None = None, truth=None, accept_unconverged: bool = False,
+             stated_noise: dict | None = None, consider: bool = True) -> EnvelopeResult:
     """Predictions from the first k of ``logs`` (paths or FlightLogs, flight order), k = 1..n.
 
     ``free``: vehicle parameters estimated (any Table 5 coefficient, modal frequency or
@@ -301,10 +369,16 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     ``truth``: the truth vehicle of simulated logs (default: from the logs' JSON sidecars).
     An identification that does not converge is an :class:`InputError` (its estimates are the last
     iterate) unless ``accept_unconverged``; then it is predicted from and noted in ``notes``.
+    Every step carries the adequacy verdict of its joint identification
+    (:func:`~ffad_opt.identify.adequacy.ffad_adequacy`; ``stated_noise``: sensor-noise standard
+    deviations per output in internal units for its rms test, default from the logs' JSON
+    sidecars), on the step and on each of its points, and an inadequate step is noted.
     """
     from ffad_opt.flightlog import FlightLog, read_log
     from ffad_opt.flutter.inputs import parse_speed_range
     from ffad_opt.flutter.uncertainty import normal_quantile
+    from ffad_opt.identify.adequacy import ffad_adequacy, sidecar_noise
+    from ffad_opt.identify.consider import consider_sensitivity, considered_names
     from ffad_opt.identify.ffad_problem import UNCOMMON_NOTE, identify_ffad_logs, parameter_units
 
     t0 = time.perf_counter()
@@ -320,6 +394,7 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     paths = [lg.source for lg in logs]
     labels = [str(p.name if p is not None else f"log{i + 1}") for i, p in enumerate(paths)] if names is None \
         else [str(n) for n in names]
+    noise = dict(stated_noise) if stated_noise is not None else sidecar_noise(paths)
     opts = dict(identify_options or {})
     opts.setdefault("jit", jit)
     if opts.get("method") in (None, "auto"):   # filter error for turbulent logs (sidecars)
@@ -328,6 +403,7 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     free = tuple(free)
     if not free:
         raise InputError("no free parameters (--free)")
+    considered = considered_names(vehicle, free) if consider else ()
     n = len(logs)
     total = 2 * n - 1
     done = 0
@@ -382,12 +458,21 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
         if k == n:
             notes.extend(nt for nt in ident.notes if nt.startswith(UNCOMMON_NOTE))
         step_notes: list = []
+        cs = None
+        if consider and considered:
+            cs = consider_sensitivity(ident, logs[:k], vehicle, free, considered, opts, sims)
         pts, sd = predict_flutter(vehicle, free, r, float(altitude_ft), speed_range_kt, confidence, covariance,
-                                  notes=step_notes)
+                                  notes=step_notes, consider=cs)
         notes += [f"k = {k}: {w}" for w in step_notes]
+        verdict = ffad_adequacy(ident, noise, vehicle.params)
+        vd = verdict.as_dict()
+        for p in pts.values():
+            p["adequacy"] = vd
+        if not verdict.adequate:
+            notes.append(f"k = {k}: warning: {verdict.warning()}")
         steps.append(StepPrediction(k, labels[:k], dict(zip(free, map(float, r.values[:len(free)]))), sd,
                                     bool(r.converged), pts, _classical(tests[:k], float(altitude_ft)),
-                                    tests[:k], time.perf_counter() - t1))
+                                    tests[:k], time.perf_counter() - t1, vd))
     _, dres = _boundary(vehicle, float(altitude_ft), speed_range_kt)
     notes += [f"default model: {r.describe()}" for r in dres.range_limits]
     default = {}
@@ -405,7 +490,9 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     units = parameter_units(vehicle)
     notes.append(f"identification method: {opts['method']}")
     return EnvelopeResult(vehicle.name, free, float(altitude_ft), float(confidence), covariance, tests, steps,
-                          default, truth_pts, {k: units.get(k, "-") for k in free}, notes, time.perf_counter() - t0)
+                          default, truth_pts, {k: units.get(k, "-") for k in free}, notes, time.perf_counter() - t0,
+                          {c: {"prior_sd": float(vehicle.priors[c]), "unit": vehicle.units.get(c, "-"),
+                               "source": vehicle.prior_sources.get(c, "")} for c in considered})
 
 
 def identification_method(paths) -> str:

@@ -46,7 +46,8 @@ def format_envelope(res: EnvelopeResult) -> str:
             lo, hi = p["speed_ktas_interval"]
             wl, wh = p["frequency_radps_interval"]
             lines.append(f"  {s.k:>2}  {p['speed_ktas']:9.3f} {f'[{lo:.3f}, {hi:.3f}]':>20} "
-                         f"{p['frequency_radps']:7.3f} {f'[{wl:.2f}, {wh:.2f}]':>16} {cl}")
+                         f"{p['frequency_radps']:7.3f} {f'[{wl:.2f}, {wh:.2f}]':>16} {cl}"
+                         + ("  [!] model inadequate" if s.adequate is False else ""))
         d = res.default.get(g)
         lines.append(f"      default model ({res.vehicle}): "
                      + (f"{d['speed_ktas']:.3f} KTAS, {d['frequency_radps']:.3f} rad/s" if d else "none in range"))
@@ -66,14 +67,29 @@ def format_envelope(res: EnvelopeResult) -> str:
         de = res.as_dict()["default_error_kt"]
         if de is not None:
             lines.append(f"  default model: {de:+.3f}")
+    bad = [s for s in res.steps if s.adequate is False]
+    if bad:
+        from ffad_opt.identify.adequacy import adequacy_warning
+
+        lines.append("")
+        for s in bad:
+            lines.append(f"warning: k = {s.k}: {adequacy_warning(s.adequacy)} (its intervals hold only for a model "
+                         "that fits)")
     lines.append("")
     lines.append("classical: damping ratio of the branch linear in dynamic pressure through the two highest test "
                  "points (damp lin) and quadratic through all (damp quad); Zimmerman-Weissenburger margin of the "
                  "branch and its partner (BFF: short period, BT: 2nd bending), F = a q^2 + b q + c (ZW); '-': no "
                  "zero above the test points, or too few points")
     for nt in res.notes:
-        lines.append(f"note: {nt}")
+        if " warning: model inadequate: " not in nt:   # printed above
+            lines.append(f"note: {nt}")
     return "\n".join(lines)
+
+
+def _wrap(text: str, width: int) -> str:
+    import textwrap
+
+    return "\n".join(textwrap.fill(line, width) for line in text.splitlines())
 
 
 PLOT_STEM = "envelope"
@@ -106,6 +122,9 @@ def plot_envelope(res: EnvelopeResult, directory, writer=None) -> list:
         hi = np.array([s.points[g]["speed_ktas_interval"][1] if g in s.points else np.nan for s in res.steps])
         ax.errorbar(ks, v, yerr=[v - lo, hi - v], fmt="o-", color="C0", capsize=4,
                     label=f"model, {100 * res.confidence:g} % interval")
+        bad = np.array([s.adequate is False for s in res.steps])
+        if bad.any():
+            ax.plot(ks[bad], v[bad], "x", color="red", ms=12, mew=2, label="model inadequate (see warning)")
         d, t = res.default.get(g), (res.truth or {}).get(g)
         ref = [x for x in np.concatenate([lo, hi]) if np.isfinite(x)]
         ref += [x["speed_ktas"] for x in (d, t) if x is not None]
@@ -136,7 +155,15 @@ def plot_envelope(res: EnvelopeResult, directory, writer=None) -> list:
         ax.set_title(f"{short} ({g}) at {res.altitude_ft:g} ft")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    fig.tight_layout()
+    bad = [s for s in res.steps if s.adequate is False]
+    if bad:
+        from ffad_opt.identify.adequacy import adequacy_warning
+
+        text = "\n".join(f"warning k = {s.k}: {adequacy_warning(s.adequacy)}" for s in bad)
+        fig.text(0.01, 0.005, _wrap(text, 170), fontsize=7, color="red", va="bottom", ha="left")
+        fig.tight_layout(rect=(0, 0.06 + 0.035 * min(len(bad), 4), 1, 1))
+    else:
+        fig.tight_layout()
     out = []
     for ext in ("png", "svg"):
         f = directory / f"{PLOT_STEM}.{ext}"

@@ -9,6 +9,12 @@ inherits its parameters and may override some of them; it may also carry a free-
 table of servo, delay and sensor-filter elements (entries like ``[parameters]``; names, units
 and method in :mod:`ffad_opt.timing`; absent or 0 = none).
 
+**Prior uncertainty** of a parameter (what the consider covariance of ``envelope`` and
+``flutter-boundary --identified`` uses for the parameters that are held fixed): in its entry,
+``prior_sd = ...`` (standard deviation, the parameter's unit) with ``prior_source = "..."``
+(its source, or "assumed" and why), or, for an inherited entry, a ``[priors]`` table of
+``NAME = { sd = ..., source = "..." }``.  No prior = known exactly.
+
 The ``[vehicle]`` table may also declare the vehicle's layout (defaults: the FFAD's):
 ``modes = N`` (elastic modes, N >= 1), ``surfaces = ["delta1", ...]`` (named symmetric surface
 pairs, the model's inputs in that order), ``stations = ["cb_fwd", ...]`` (accelerometer
@@ -116,6 +122,7 @@ def check_layout(n_modes, surfaces, stations, where: str = "vehicle") -> tuple[i
                                "(thrust and gust inputs, modal states)")
     return n_modes, tuple(surfaces), tuple(stations)
 _ENTRY_KEYS = {"value", "unit", "source"}
+_PARAM_KEYS = _ENTRY_KEYS | {"prior_sd", "prior_source"}
 
 
 def unknown_parameters_message(names, what: str = "parameter", valid: tuple = PARAMETER_NAMES,
@@ -159,6 +166,9 @@ class Vehicle:
     #: timing elements (``[timing]``, :mod:`ffad_opt.timing`): name -> value, and its provenance
     timing: Mapping[str, float] = field(default_factory=dict)
     timing_sources: Mapping[str, str] = field(default_factory=dict)
+    #: prior standard deviations of parameters (their units) and their sources (module doc)
+    priors: Mapping[str, float] = field(default_factory=dict)
+    prior_sources: Mapping[str, str] = field(default_factory=dict)
 
     def __post_init__(self):
         where = self.path or self.name
@@ -197,6 +207,14 @@ class Vehicle:
         if self.thrust_model not in THRUST_MODELS:
             raise VehicleDataError(f"{self.path or self.name}: vehicle.thrust_model must be one of {', '.join(THRUST_MODELS)}, got {self.thrust_model!r}")
         object.__setattr__(self, "params", MappingProxyType({n: float(self.params[n]) for n in names}))
+        for n, sd in dict(self.priors).items():
+            if n not in names:
+                raise VehicleDataError(f"{where}: priors.{n}: not a parameter of this vehicle")
+            if not isinstance(sd, (int, float)) or isinstance(sd, bool) or not (math.isfinite(sd) and sd > 0):
+                raise VehicleDataError(f"{where}: priors.{n}: the prior standard deviation must be a positive "
+                                       f"number, got {sd!r}")
+            if not str(dict(self.prior_sources).get(n, "")).strip():
+                raise VehicleDataError(f"{where}: priors.{n}: no source (cite one, or say \"assumed\" and why)")
 
     # --- derived quantities (model units) ---------------------------------------------------
     def value(self, name: str) -> float:
@@ -280,7 +298,7 @@ def _raw(path: Path, depth: int = 0) -> dict:
     if depth > 4:
         raise VehicleDataError(f"{path}: 'extends' chain too deep")
     doc = _read_toml(path)
-    unknown_sections = set(doc) - {"vehicle", "parameters", "calibration", "timing"}
+    unknown_sections = set(doc) - {"vehicle", "parameters", "calibration", "timing", "priors"}
     if unknown_sections:
         raise VehicleDataError(f"{path}: unknown section(s) {', '.join(sorted(unknown_sections))}")
     head = doc.get("vehicle")
@@ -293,7 +311,7 @@ def _raw(path: Path, depth: int = 0) -> dict:
     if not isinstance(params_in, dict):
         raise VehicleDataError(f"{path}: [parameters] must be a table")
     base: dict = {"vehicle": {}, "values": {}, "units": {}, "sources": {}, "calibration": {}, "files": (),
-                  "timing": {}}
+                  "timing": {}, "priors": {}}
     if "extends" in head:
         try:
             base_path = _resolve(head["extends"], path.parent)
@@ -306,7 +324,8 @@ def _raw(path: Path, depth: int = 0) -> dict:
     out = {"vehicle": {**base["vehicle"], **{k: v for k, v in head.items() if k != "extends"}},
            "values": dict(base["values"]), "units": dict(base["units"]), "sources": dict(base["sources"]),
            "calibration": {**base["calibration"], **doc.get("calibration", {})},
-           "files": (str(path),) + tuple(base["files"]), "timing": dict(base["timing"])}
+           "files": (str(path),) + tuple(base["files"]), "timing": dict(base["timing"]),
+           "priors": dict(base["priors"])}
     layout = check_layout(out["vehicle"].get("modes", N_MODES), out["vehicle"].get("surfaces", list(SURFACES)),
                           out["vehicle"].get("stations", list(STATIONS)), str(path))
     valid = set(parameter_names(*layout))
@@ -324,7 +343,7 @@ def _raw(path: Path, depth: int = 0) -> dict:
                                    f"surfaces {', '.join(layout[1])}, stations {', '.join(layout[2]) or 'none'})")
         if not isinstance(entry, dict):
             raise VehicleDataError(f"{where}: expected {{ value = ..., unit = ..., source = ... }}")
-        bad = set(entry) - _ENTRY_KEYS
+        bad = set(entry) - _PARAM_KEYS
         if bad:
             raise VehicleDataError(f"{where}: unknown key(s) {', '.join(sorted(bad))}")
         for key in ("value", "source"):
@@ -333,6 +352,22 @@ def _raw(path: Path, depth: int = 0) -> dict:
         out["values"][name] = entry["value"]
         out["units"][name] = entry.get("unit", out["units"].get(name, "-"))
         out["sources"][name] = entry["source"]
+        if "prior_sd" in entry or "prior_source" in entry:
+            if "prior_sd" not in entry or "prior_source" not in entry:
+                raise VehicleDataError(f"{where}: prior_sd and prior_source go together (the prior and its source)")
+            out["priors"][name] = (entry["prior_sd"], entry["prior_source"])
+        else:
+            out["priors"].pop(name, None)   # a new value without a prior: its own (none)
+    priors_in = doc.get("priors", {})
+    if not isinstance(priors_in, dict):
+        raise VehicleDataError(f"{path}: [priors] must be a table")
+    for name, entry in priors_in.items():
+        where = f"{path}: priors.{name}"
+        if name not in valid:
+            raise VehicleDataError(f"{where}: unknown parameter name")
+        if not isinstance(entry, dict) or set(entry) != {"sd", "source"}:
+            raise VehicleDataError(f"{where}: expected {{ sd = ..., source = \"...\" }}")
+        out["priors"][name] = (entry["sd"], entry["source"])
     return out
 
 
@@ -358,4 +393,6 @@ def load_vehicle(name_or_path: str | Path = "ffad") -> Vehicle:
         units=MappingProxyType(raw["units"]), sources=MappingProxyType(raw["sources"]),
         calibration=MappingProxyType(raw["calibration"]), path=str(path), files=raw["files"],
         timing=MappingProxyType(timing), timing_sources=MappingProxyType({k: s for k, (_, s) in raw["timing"].items()}),
+        priors=MappingProxyType({k: sd for k, (sd, _) in raw["priors"].items()}),
+        prior_sources=MappingProxyType({k: src for k, (_, src) in raw["priors"].items()}),
     )

@@ -24,6 +24,9 @@ def add_arguments(p) -> None:
     p.add_argument("--method", choices=("auto", "oem", "fem"), default="auto",
                    help="identification method: output error, filter error (process noise: the gust as a "
                         "state), or auto (default: fem when the logs' sidecars record turbulence, else oem)")
+    p.add_argument("--no-consider", action="store_true",
+                   help="intervals from the estimates' covariance only (default: they also include the vehicle "
+                        "parameters with a prior in the vehicle file that are not free: consider covariance)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument("--plot", metavar="DIR", default=None,
                    help="write the prediction-against-number-of-logs plot (PNG and SVG) into DIR")
@@ -70,7 +73,7 @@ def run(args) -> int:
         env = envelope(args.logs, vehicle, free, altitude_ft=args.altitude_ft, confidence=args.confidence,
                        covariance=args.covariance, speed_range_kt=speed,
                        identify_options={"max_iter": args.max_iter, "method": args.method}, progress=bar,
-                       accept_unconverged=args.accept_unconverged)
+                       accept_unconverged=args.accept_unconverged, consider=not args.no_consider)
     finally:
         if bar is not None:
             bar.close()

@@ -280,7 +280,8 @@ def run(args) -> int:
 
             href = args.plot_altitude_ft if args.plot_altitude_ft is not None else (3000.0 if 3000.0 in alts else alts[0])
             files = write_plots(solver, result, plot_dir, altitude_ft=href,
-                                intervals=uncertain.intervals if uncertain is not None else None, writer=w)
+                                intervals=uncertain.intervals if uncertain is not None else None, writer=w,
+                                warning=uncertain.adequacy_line() if uncertain is not None else None)
 
     if args.json:
         out = uncertain.as_dict() if uncertain is not None else result.as_dict()

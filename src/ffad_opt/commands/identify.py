@@ -340,12 +340,9 @@ def _run_ffad_logs(args, spec, logs=None):
                                  for i, s_ in enumerate(states) if noise_name(i) in ident.result.names}
         if ident.gust is not None:
             info["gust"] = _gust_info(ident, d0)
-    from ffad_opt.identify.adequacy import adequacy
+    from ffad_opt.identify.adequacy import ffad_adequacy
 
-    U = np.vstack([d.U for d in d0])
-    surf = [j for j, n in enumerate(ident.problem.model.inputs) if n.startswith("delta")]
-    verdict = adequacy(ident.result, U[:, surf], [ident.problem.model.inputs[j] for j in surf],
-                       _sidecar_noise(args.logs), reference=vehicle.params)
+    verdict = ffad_adequacy(ident, _sidecar_noise(args.logs), reference=vehicle.params)
     return dict(result=ident.result, ms=None, t=np.concatenate([d.t for d in d0]), info=info,
                 notes=list(prob.notes) + list(ident.notes), units=OUTPUT_UNITS, adequacy=verdict,
                 param_units=parameter_units(vehicle, ident.gust), title=f"FFAD ({vehicle.name}) from " + (f"{len(logs)} logs" if len(logs) > 1 else str(args.logs[0])))
@@ -370,24 +367,9 @@ def _gust_info(ident, data) -> dict:
 
 
 def _sidecar_noise(paths) -> dict:
-    """Stated sensor noise (internal units) from the logs' JSON sidecars (same stem, ``.json``,
-    ``noise.std``): per channel the largest over the logs; {} without sidecars."""
-    import json
-    from pathlib import Path
+    from ffad_opt.identify.adequacy import sidecar_noise
 
-    from ffad_opt.identify.adequacy import stated_noise
-
-    out: dict = {}
-    for p in paths or ():
-        side = Path(p).with_suffix(".json")
-        try:
-            std = json.loads(side.read_text())["noise"]["std"]
-        except (OSError, ValueError, KeyError, TypeError):
-            continue
-        if isinstance(std, dict):
-            for k, v in stated_noise(std).items():
-                out[k] = max(out.get(k, 0.0), v)
-    return out
+    return sidecar_noise(paths)
 
 
 def _vehicle_record(args, spec, prob) -> dict:

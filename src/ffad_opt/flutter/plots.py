@@ -69,7 +69,9 @@ def _branches(sw):
     return keep
 
 
-def vgf_plot(sw, result, directory: Path, stem: str = "flutter-vgf", writer=None) -> list[Path]:
+def vgf_plot(sw, result, directory: Path, stem: str = "flutter-vgf", writer=None, warning: str | None = None) -> list[Path]:
+    """V-g and V-f curves of the sweep ``sw`` with the flutter points of ``result``; ``warning``
+    (e.g. the identification's adequacy line) is printed in red under the figure."""
     plt = _plt()
     fig, (ax1, ax2) = plt.subplots(2, 1, figsize=(7.5, 7.5), sharex=True)
     kt = sw.speeds * FPS_TO_KT
@@ -123,6 +125,11 @@ def vgf_plot(sw, result, directory: Path, stem: str = "flutter-vgf", writer=None
                    "limit: onset at or below it)")
     ax2.grid(alpha=0.3)
     fig.suptitle(f"V-g-f: {result.vehicle}, {result.model}, {sw.altitude_ft:g} ft", y=1.04)
+    if warning:
+        import textwrap
+
+        fig.text(0.02, -0.02, textwrap.fill("warning: " + warning, 120), fontsize=7, color="red", va="top",
+                 ha="left")
     out = _save(fig, directory, stem, writer)
     plt.close(fig)
     return out
@@ -241,7 +248,7 @@ def boundary_plot(result, directory: Path, stem: str = "flutter-boundary", inter
 
 
 def write_plots(solver, result, directory, altitude_ft: float | None = None, n_speeds: int = 121,
-                intervals=None, writer=None) -> list[Path]:
+                intervals=None, writer=None, warning: str | None = None) -> list[Path]:
     """All three figures (PNG + SVG) into ``directory`` (created); returns the files written.
     ``intervals`` (per point, optional): bands on the boundary figure.  ``writer``: stage them
     through an ffad_opt.output_files stage instead of writing directly."""
@@ -251,7 +258,7 @@ def write_plots(solver, result, directory, altitude_ft: float | None = None, n_s
     h = result.altitudes_ft[0] if altitude_ft is None else float(altitude_ft)
     sw = solver.curves(h, result.speed_range_kt, n=n_speeds)
     files = []
-    files += vgf_plot(sw, result, directory, writer=writer)
+    files += vgf_plot(sw, result, directory, writer=writer, warning=warning)
     files += root_locus_plot(sw, result, directory, writer=writer)
     files += boundary_plot(result, directory, intervals=intervals, writer=writer)
     return files

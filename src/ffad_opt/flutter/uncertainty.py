@@ -73,6 +73,18 @@ class IdentifiedParameters:
     kind: str                      # JSON key used: "corrected" or "cramer_rao"
     nuisance: tuple = ()           # names dropped (initial states, biases, thrust offset)
     warnings: tuple = ()           # about the identification (e.g. accepted although not converged)
+    #: the identification's adequacy verdict ``{adequate, tests}`` (identify JSON ``adequacy``);
+    #: None: the file records none ("adequacy unknown")
+    adequacy: dict | None = None
+
+    def adequacy_dict(self) -> dict:
+        """The verdict as every point carries it: the file's, or ``adequate: null`` with a note."""
+        if self.adequacy is not None:
+            return dict(self.adequacy)
+        from ffad_opt.identify.adequacy import UNKNOWN
+
+        return {"adequate": None, "tests": [], "note": f"{UNKNOWN}: the ID file records no adequacy verdict "
+                "(identify --json writes one for FFAD logs); the interval assumes the model fits"}
 
     @property
     def stderr(self) -> np.ndarray:
@@ -217,7 +229,19 @@ def read_identified(path, vehicle_name: str, kind: str = "corrected",
     check_covariance_names(names, params, C, key, where)
     warns = convergence_warnings(doc, where, accept_unconverged)
     ident = select_identified(names, est, C, vehicle_name, key, str(path), kinds, where)
-    return replace(ident, warnings=ident.warnings + warns)
+    return replace(ident, warnings=ident.warnings + warns, adequacy=_read_adequacy(doc.get("adequacy"), where))
+
+
+def _read_adequacy(doc, where: str) -> dict | None:
+    """The ID file's ``adequacy`` object (``{adequate: bool, tests: [...]}``) or None when absent;
+    anything else is refused in one line."""
+    if doc is None:
+        return None
+    if not isinstance(doc, dict) or not isinstance(doc.get("adequate"), bool) \
+            or not isinstance(doc.get("tests", []), list):
+        raise InputError(f"{where}: 'adequacy' must be an object {{adequate: true|false, tests: [...]}} "
+                         "(written by identify --json)")
+    return {"adequate": doc["adequate"], "tests": [t for t in doc.get("tests", []) if isinstance(t, dict)]}
 
 
 def select_identified(names, estimates, covariance, vehicle_name: str, kind: str, source: str = "",
@@ -364,9 +388,18 @@ class UncertainBoundary:
     monte_carlo: dict = field(default_factory=dict)  # {draws, seed, workers | scheduler, seconds}
     units: dict = field(default_factory=dict)
 
+    def adequacy_line(self) -> str | None:
+        """The warning line of the identification's adequacy (None when adequate)."""
+        from ffad_opt.identify.adequacy import adequacy_warning
+
+        line = adequacy_warning(self.identified.adequacy_dict())
+        return None if line is None else f"{self.identified.path or 'identification'}: {line}"
+
     def warnings(self) -> list:
-        """The identification's warnings, then one per suspect interval (:func:`interval_checks`)."""
+        """The identification's warnings and adequacy, then one per suspect interval (:func:`interval_checks`)."""
         out = list(self.identified.warnings)
+        if self.adequacy_line() is not None:
+            out.append(self.adequacy_line())
         for p, iv in zip(self.result.points, self.intervals):
             for w in iv.warnings:
                 out.append(f"at {p.altitude_ft:g} ft the {p.branch} flutter onset at {p.speed_ktas:.2f} KTAS: {w}")
@@ -375,13 +408,15 @@ class UncertainBoundary:
 
     def as_dict(self) -> dict:
         d = self.result.as_dict()
+        verdict = self.identified.adequacy_dict()
         for pd, iv in zip(d["points"], self.intervals):
             pd.update(iv.as_dict())
+            pd["adequacy"] = verdict
         for rd in d.get("unstable_at_range_limits", []):
             rd.update({"speed_ktas_interval": None, "interval_note": "no interval: the onset is at or below the "
                        "lower range limit, outside the range searched (not solved)"})
         d["warnings"] = list(d.get("warnings", [])) + self.warnings()
-        d["identified"] = {**self.identified.as_dict(self.units), "confidence": self.confidence,
+        d["identified"] = {**self.identified.as_dict(self.units), "adequacy": verdict, "confidence": self.confidence,
                            "interval_method": "delta method (exact implicit-function sensitivities)"}
         if self.monte_carlo:
             d["identified"]["monte_carlo"] = dict(self.monte_carlo)

@@ -47,7 +47,8 @@ from scipy import stats
 from .diagnostics import segment_lengths
 
 __all__ = ["ALPHA", "CROSS_LAGS", "WHITENESS_LEVEL", "WHITENESS_MAX_FRACTION", "RMS_RATIO_OEM", "RMS_RATIO_FEM",
-           "AdequacyTest", "Adequacy", "input_cross_correlation", "adequacy", "stated_noise"]
+           "UNKNOWN", "AdequacyTest", "Adequacy", "input_cross_correlation", "adequacy", "stated_noise",
+           "sidecar_noise", "ffad_adequacy", "adequacy_warning"]
 
 #: family significance level of the cross-correlation test
 ALPHA = 0.05
@@ -61,6 +62,8 @@ WHITENESS_MAX_FRACTION = 0.3
 RMS_RATIO_OEM = 1.5
 RMS_RATIO_FEM = 3.0
 _MODE_FREQUENCIES = ("omega1", "omega2", "omega3")
+UNKNOWN = "adequacy unknown"
+"""What a prediction from an ID file without an ``adequacy`` verdict says (``adequate: null``)."""
 
 
 @dataclass(frozen=True)
@@ -277,3 +280,50 @@ def adequacy(result, U=None, input_names: Sequence[str] = (), noise: Mapping[str
                               "not converged: the estimates are the last iterate (more --max-iter, other start "
                               "values, fewer free parameters, or a model that fits)", result.message))
     return Adequacy(tuple(tests))
+
+
+def sidecar_noise(paths) -> dict:
+    """Stated sensor noise (internal units) from the logs' JSON sidecars (same stem, ``.json``,
+    ``noise.std``): per channel the largest over the logs; {} without sidecars (``None``
+    entries, logs in memory, are skipped)."""
+    import json
+    from pathlib import Path
+
+    out: dict = {}
+    for p in paths or ():
+        if p is None:
+            continue
+        side = Path(p).with_suffix(".json")
+        try:
+            std = json.loads(side.read_text())["noise"]["std"]
+        except (OSError, ValueError, KeyError, TypeError):
+            continue
+        if isinstance(std, dict):
+            for k, v in stated_noise(std).items():
+                out[k] = max(out.get(k, 0.0), v)
+    return out
+
+
+def ffad_adequacy(ident, noise: Mapping[str, float] | None = None,
+                  reference: Mapping[str, float] | None = None) -> Adequacy:
+    """The verdict of a joint FFAD identification (:class:`~.ffad_problem.FFADLogsIdentification`):
+    :func:`adequacy` with the surface inputs (``delta*``) of its logs stacked like the residuals.
+    What ``identify`` with several logs or filter error and every ``envelope`` step use."""
+    U = np.vstack([d.U for d in ident.data])
+    inputs = ident.problem.model.inputs
+    surf = [j for j, n in enumerate(inputs) if n.startswith("delta")]
+    return adequacy(ident.result, U[:, surf], [inputs[j] for j in surf], noise, reference=reference)
+
+
+def adequacy_warning(verdict: Mapping | None) -> str | None:
+    """One line for a verdict as a dict (``{adequate, tests}``, the JSON form): ``None`` when
+    adequate, the failed tests with their advice when not, :data:`UNKNOWN` when the verdict is
+    missing or ``adequate`` is null."""
+    if not isinstance(verdict, Mapping) or verdict.get("adequate") is None:
+        why = verdict.get("note") if isinstance(verdict, Mapping) else None
+        return UNKNOWN + (f" ({why})" if why else "")
+    if verdict.get("adequate") is True:
+        return None
+    bad = [t for t in verdict.get("tests", []) if isinstance(t, Mapping) and not t.get("passed", True)]
+    return "model inadequate: " + "; ".join(
+        f"{t.get('name')}: {t.get('advice') or 'failed'}" for t in bad) if bad else "model inadequate"

@@ -300,7 +300,8 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
                        tol: float = 1e-4, optimizer: str = "gauss-newton", jit: str = "auto",
                        simulators: dict | None = None, method: str = "oem",
                        method_options: dict | None = None, gust_state: bool | None = None,
-                       gust: str | None = None) -> FFADLogsIdentification:
+                       gust: str | None = None, information_at: dict | None = None,
+                       information_R=None) -> FFADLogsIdentification:
     """Output-error estimate of the common vehicle parameters ``free`` from several FFAD logs
     (paths or :class:`~ffad_opt.flightlog.FlightLog` s), each flown at its own condition.
 
@@ -324,6 +325,11 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
     fixes ``L_w``) or ``"random-walk"`` (``x0_w_g``, ``F12_12`` in ft/s^2/sqrt(Hz), the
     model before issue 14).  Without a gust state the ``F`` defaults are
     :func:`.ffad_noise.default_ffad_noise` (``F22`` on alpha_dot, ``F44`` on q_dot).
+
+    ``information_at`` (every estimated quantity by name, e.g. an estimate's values with some
+    more ``free`` parameters at their vehicle values): no estimate; the problem is built and
+    ``(names, M)`` returned, the information matrix at that point with the noise covariance
+    ``information_R`` (:func:`.consider.information_matrix`; what the consider covariance uses).
     """
     import time
 
@@ -448,6 +454,20 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
     prob = build_segmented(model, segments, free, outputs=outputs, weights=weights, bounds=bnds or None)
     build_s = time.perf_counter() - t0
     st = {k: float(v_start.params[k] if k in v_start.params else tsetup.values[k]) for k in free}
+    if information_at is not None:
+        from .consider import information_matrix
+
+        fem_opts = None
+        if method == "fem":
+            fem_opts = dict(method_options)
+            if not any(k.startswith("F") for k in fem_opts):
+                from .ffad_noise import GUST_NOISE, default_ffad_noise, gust_noise_start
+
+                fem_opts.update({GUST_NOISE: gust_noise_start(gust)} if gust_state else default_ffad_noise(
+                    model.states, prob.outputs, [d.Z for d in data], [float(d.t[1] - d.t[0]) for d in data]))
+        elif method != "oem":
+            raise IdentificationError(f"information at a point: method {method!r} (oem or fem only)")
+        return information_matrix(prob, method, information_at, information_R, fem_opts)
     if method == "oem":
         res = estimate_problem(prob, st, max_iter=max_iter, tol=tol, optimizer=optimizer)
     else:

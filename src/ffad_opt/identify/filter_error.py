@@ -29,7 +29,7 @@ from .model import OutputErrorModel
 
 __all__ = ["NOISE_KIND", "DERIVATIVES", "noise_name", "FilterGain", "FilterProblem", "fem_setup",
            "estimate_fem", "estimate_filter_problem", "r_mismatch", "final_restoration", "noise_as_std",
-           "OPTION_KEYS", "default_noise", "filter_problem_from", "run_fem"]
+           "OPTION_KEYS", "default_noise", "filter_problem_from", "fem_problem", "run_fem"]
 
 
 def estimate_fem(model: OutputErrorModel, t, u, y_meas, free: Sequence[str], noise: Mapping[str, float],
@@ -234,6 +234,16 @@ def _parse_options(model: OutputErrorModel, options: Mapping):
     return (noise or None), (noise_free if noise else None), settings
 
 
+def fem_problem(base, options: Mapping | None = None):
+    """The filter-error problem of the output-error problem ``base`` with the ``[fem]`` table
+    ``options`` (what :func:`run_fem` estimates; several segments: a
+    :class:`~.filter_segments.SegmentedFilterProblem`)."""
+    noise, noise_free, settings = _parse_options(base.model, options or {})
+    if len(getattr(base, "segments", ())) > 1:   # several records: common F and R, gain per segment
+        return segmented_filter_problem(base, noise, noise_free, **settings)
+    return filter_problem_from(base, noise, noise_free, **settings)
+
+
 def run_fem(base, start: Mapping[str, float] | None = None, options: Mapping | None = None, *,
             max_iter: int = 50, tol: float = 1e-4, optimizer: str = "gauss-newton"):
     """Runner of ``--method fem`` (:mod:`.methods`): ``options`` is the problem file's
@@ -243,12 +253,8 @@ def run_fem(base, start: Mapping[str, float] | None = None, options: Mapping | N
     ``F`` entries (they override the table's start values).  Several segments
     (:class:`~.segments.SegmentedProblem`) are one :class:`~.filter_segments.SegmentedFilterProblem`:
     common parameters, ``F`` and ``R``, each segment its own initial state and steady-state gain."""
+    prob = fem_problem(base, options)
     model = base.model
-    noise, noise_free, settings = _parse_options(model, options or {})
-    if len(getattr(base, "segments", ())) > 1:   # several records: common F and R, gain per segment
-        prob = segmented_filter_problem(base, noise, noise_free, **settings)
-    else:
-        prob = filter_problem_from(base, noise, noise_free, **settings)
     start = dict(start or {})
     noise_start = {nm: v for nm, v in prob.start_values(prob.start_vector(None)).items()
                    if nm in all_noise_names(model)}
