@@ -305,24 +305,27 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
     ``notes`` when given."""
     from ffad_opt.flutter.uncertainty import IdentifiedParameters, normal_quantile, uncertain_boundary
 
+    # the vehicle parameters among the free ones (a freed timing element is not a flutter parameter)
+    ix = [i for i, n in enumerate(free) if n in vehicle.params]
+    free = tuple(free[i] for i in ix)
     nf = len(free)
-    est = np.asarray(result.values[:nf], float)
+    est = np.asarray(result.values, float)[ix]
     C = result.covariance_corrected if kind == "corrected" else result.covariance
     if C is None:
         raise InputError(f"the identification has no {kind} covariance")
-    C = np.asarray(C, float)[:nf, :nf]
+    C = np.asarray(C, float)[np.ix_(ix, ix)]
     if not np.all(np.isfinite(C)):
         raise InputError("the identification covariance is not finite (a free parameter is not identifiable "
                          "from these logs)")
     ident = IdentifiedParameters(path="(envelope)", vehicle=vehicle.name, names=tuple(free), estimates=est,
                                  covariance=0.5 * (C + C.T), kind="corrected" if kind == "corrected" else "cramer_rao",
-                                 nuisance=tuple(result.names[nf:]))
+                                 nuisance=tuple(n for n in result.names if n not in free))
     veh = vehicle.with_params(dict(zip(free, map(float, est))), note="identified (envelope)")
     solver, res = _boundary(veh, altitude_ft, speed_range_kt)
     ub = uncertain_boundary(solver, res, ident, confidence)
     # the other covariance's standard error of the same points (same sensitivities), for comparison
     other = result.covariance if kind == "corrected" else result.covariance_corrected
-    other = None if other is None else np.asarray(other, float)[:nf, :nf]
+    other = None if other is None else np.asarray(other, float)[np.ix_(ix, ix)]
     okey = "speed_ktas_stderr_" + ("cramer_rao" if kind == "corrected" else "corrected")
     out = {}
     bsc = None
@@ -445,7 +448,7 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     atmosphere.check_altitude(float(altitude_ft))
     tests = []
     for lab, s, (V, h) in zip(labels, single, conds):
-        est = dict(zip(free, map(float, s.result.values[:len(free)])))
+        est = {n: float(v) for n, v in zip(free, s.result.values[:len(free)]) if n in vehicle.params}
         tests.append(_test_point(lab, vehicle.with_params(est, note="identified (one log)"), V, h))
     steps = []
     for k in range(1, n + 1):

@@ -126,7 +126,8 @@ def consider_sensitivity(ident, logs, vehicle, free: Sequence[str], considered: 
         D = -np.linalg.solve(Mtt, Mtc)
     except np.linalg.LinAlgError:
         D = -np.linalg.lstsq(Mtt, Mtc, rcond=None)[0]
-    rows = [it.index(names.index(f)) for f in free]
+    vfree = tuple(f for f in free if f in vehicle.params)   # timing elements are not flutter parameters
+    rows = [it.index(names.index(f)) for f in vfree]
     pri = dict(vehicle.priors)
-    return ConsiderSensitivity(free, considered, np.array([float(pri[c]) for c in considered]), D[rows, :],
+    return ConsiderSensitivity(vfree, considered, np.array([float(pri[c]) for c in considered]), D[rows, :],
                                {c: dict(vehicle.prior_sources).get(c, "") for c in considered})

@@ -1,0 +1,168 @@
+"""Acceptance bench of issue 14: are the flutter intervals honest when the aircraft has dynamics
+or parameter errors the model lacks?
+
+Campaigns as ``scripts/make_campaign.py`` makes them (:mod:`ffad_opt.campaign`: truth = the
+default vehicle with C_Q1_alpha +15 %, zeta1 -30 %, omega1 -5 %; 36, 40, 43 KTAS at 3000 ft,
+multisines on delta2..4, Dryden turbulence 1 ft/s, sensor noise, structural sensors), with one
+more effect in the truth per case (the issue's table):
+
+=========  ==============================================================================
+true       nothing else
+servo      first-order servo 0.02 s between the logged commands and the surfaces (``servo_tau_s``)
+delay      every response channel 20 ms late (``output_delay_s``)
+filter     20 Hz first-order anti-alias filter on every response channel (``sensor_filter_hz``)
+modal      the wing accelerometers' modal deflections 10 % larger than the model's
+damping    zeta2, zeta3 10 % lower than the model's (held fixed)
+=========  ==============================================================================
+
+Each campaign is predicted from all its logs like the last step of ``ffad-opt envelope``
+(joint filter-error identification of C_Q1_alpha, zeta1, omega1 from the default vehicle, the
+adequacy verdict, the consider covariance of the vehicle's priors, the BFF boundary with its
+95 % interval).  The timing cases are run twice: as they are (the element missing from the
+model) and with it freed (``+servo_tau_s`` ...).  Per case: coverage of the truth's BFF speed
+by the total interval (estimated + considered) and by the estimated-only one (what the
+interval was before issue 14), the fraction flagged inadequate, the fraction *honest*
+(covered or flagged), the median interval widths.  Final line ``honest_fraction: X``: over
+every run of every case, the fraction covered or flagged.
+
+Usage: python bench/model_form.py [--seeds 3] [--first-seed 1] [--cases true,servo,...] [--json OUT]
+Default (3 seeds, 9 configurations) ~15 min on 2 shared cores; ``--seeds 10`` for the study.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import replace
+
+import numpy as np
+
+FREE = ("C_Q1_alpha", "zeta1", "omega1")
+CASES = {
+    "true": ({}, {}, None),
+    "servo": ({"servo_tau_s": 0.02}, {}, "servo_tau_s"),
+    "delay": ({"output_delay_s": 0.02}, {}, "output_delay_s"),
+    "filter": ({"sensor_filter_hz": 20.0}, {}, "sensor_filter_hz"),
+    "modal": ({}, {f"accel_wing_{s}_deflection{i}": 1.1 for s in ("fwd", "aft") for i in (1, 2, 3)}, None),
+    "damping": ({}, {"zeta2": 0.9, "zeta3": 0.9}, None),
+}
+
+
+def _flight_log(res):
+    from ffad_opt.flightlog import FlightLog, parse_column
+
+    ch = {}
+    for col, vals in res.log.items():
+        if col != "time_s":
+            name, _, factor = parse_column(col)
+            ch[name] = np.asarray(vals) * factor
+    return FlightLog(res.log["time_s"], ch, metadata=dict(res.metadata))
+
+
+def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True) -> dict:
+    from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_flutter, truth_vehicle
+    from ffad_opt.envelope import predict_flutter
+    from ffad_opt.identify.adequacy import ffad_adequacy
+    from ffad_opt.identify.consider import consider_sensitivity, considered_names
+    from ffad_opt.identify.ffad_problem import identify_ffad_logs
+    from ffad_opt.vehicle import load_vehicle
+
+    timing, factors, element = CASES[case]
+    spec = CampaignSpec(seed=int(seed))
+    base = load_vehicle(spec.base_vehicle)
+    truth = truth_vehicle(spec)
+    if factors:
+        truth = truth.with_params({k: truth.params[k] * f for k, f in factors.items()}, note=f"model-form case {case}")
+    if timing:
+        truth = replace(truth, timing={**dict(truth.timing), **timing})
+    t0 = time.perf_counter()
+    sim_res = simulate_campaign(spec, truth)
+    logs = [_flight_log(r) for r in sim_res]
+    from ffad_opt.identify.adequacy import stated_noise
+
+    noise = {}
+    for r in sim_res:   # the sidecars' noise.std (what sidecar_noise reads from files)
+        for k, v in stated_noise(dict(r.noise_std)).items():
+            noise[k] = max(noise.get(k, 0.0), v)
+    free = FREE + ((element,) if freed and element else ())
+    opts = {"method": "fem", "jit": "on"}
+    ident = identify_ffad_logs(logs, base, free=free, simulators=sims, **opts)
+    verdict = ffad_adequacy(ident, noise, base.params)
+    cs = consider_sensitivity(ident, logs, base, free, considered_names(base, free), opts, sims) if consider else None
+    pts, _ = predict_flutter(base, free, ident.result, spec.altitude_ft, consider=cs)
+    tv = truth_flutter(truth, spec.altitude_ft)["eta1"]["speed_ktas"]
+    p = pts["eta1"]
+    lo, hi = p["speed_ktas_interval"]
+    elo, ehi = p.get("speed_ktas_interval_estimated", p["speed_ktas_interval"])
+    failed = [t.name for t in verdict.tests if not t.passed]
+    return {"case": case, "freed": bool(freed and element), "seed": int(seed), "truth_kt": tv,
+            "prediction_kt": p["speed_ktas"], "error_kt": p["speed_ktas"] - tv,
+            "covered": bool(lo <= tv <= hi), "covered_estimated": bool(elo <= tv <= ehi),
+            "width_kt": hi - lo, "width_estimated_kt": ehi - elo, "adequate": verdict.adequate, "failed": failed,
+            "advice": verdict.warning(), "converged": bool(ident.result.converged),
+            "largest_considered": [c["name"] for c in p.get("variance", {}).get("largest_considered", [])[:3]],
+            "seconds": time.perf_counter() - t0,
+            **({f"{element}_estimate": float(ident.result[element].value)} if freed and element else {})}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=3, help="campaigns per case (default 3; 10 for the study)")
+    ap.add_argument("--first-seed", type=int, default=1)
+    ap.add_argument("--cases", default=",".join(CASES))
+    ap.add_argument("--json", default=None, metavar="OUT.json")
+    args = ap.parse_args(argv)
+    cases = [c.strip() for c in args.cases.split(",") if c.strip()]
+    bad = [c for c in cases if c not in CASES]
+    if bad or args.seeds < 1:
+        print(f"model_form: error: unknown case(s) {', '.join(bad)} (valid: {', '.join(CASES)})" if bad
+              else "model_form: error: --seeds must be at least 1", file=sys.stderr)
+        return 2
+    configs = [(c, False) for c in cases] + [(c, True) for c in cases if CASES[c][2]]
+    seeds = range(args.first_seed, args.first_seed + args.seeds)
+    sims: dict = {}
+    rows = []
+    t0 = time.perf_counter()
+    for case, freed in configs:
+        for s in seeds:
+            r = run(case, s, freed, sims)
+            rows.append(r)
+            print(f"  {case:<8} {'freed' if r['freed'] else '':<5} seed {s}: error {r['error_kt']:+.3f} kt, "
+                  f"width {r['width_kt']:.3f} (estimated {r['width_estimated_kt']:.3f}), covered "
+                  f"{'yes' if r['covered'] else 'no'} (estimated {'yes' if r['covered_estimated'] else 'no'}), "
+                  f"{'adequate' if r['adequate'] else 'FLAGGED ' + ','.join(r['failed'])}, {r['seconds']:.0f} s",
+                  flush=True)
+    print()
+    print(f"{'case':<16} {'n':>3} {'covered':>8} {'cov.est':>8} {'flagged':>8} {'honest':>7} {'med.width':>10} "
+          f"{'med.w.est':>10} {'mean err':>9}")
+    for case, freed in configs:
+        rs = [r for r in rows if r["case"] == case and r["freed"] == freed]
+        n = len(rs)
+        cov = sum(r["covered"] for r in rs) / n
+        cove = sum(r["covered_estimated"] for r in rs) / n
+        flag = sum(not r["adequate"] for r in rs) / n
+        hon = sum(r["covered"] or not r["adequate"] for r in rs) / n
+        name = case + (" (freed)" if freed else "")
+        print(f"{name:<16} {n:>3} {cov:>8.2f} {cove:>8.2f} {flag:>8.2f} {hon:>7.2f} "
+              f"{np.median([r['width_kt'] for r in rs]):>10.3f} {np.median([r['width_estimated_kt'] for r in rs]):>10.3f} "
+              f"{np.mean([r['error_kt'] for r in rs]):>+9.3f}")
+    tr = [r for r in rows if r["case"] == "true"]
+    if tr:
+        print(f"true model: coverage {sum(r['covered'] for r in tr) / len(tr):.2f}, false alarms "
+              f"{sum(not r['adequate'] for r in tr) / len(tr):.2f}, median width {np.median([r['width_kt'] for r in tr]):.3f} kt "
+              f"= {np.median([r['width_kt'] for r in tr]) / np.median([r['width_estimated_kt'] for r in tr]):.1f}x the "
+              "estimated-only (pre-issue-14) width")
+    print(f"elapsed_s: {time.perf_counter() - t0:.0f}")
+    if args.json:
+        from pathlib import Path
+
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    honest = sum(r["covered"] or not r["adequate"] for r in rows) / len(rows)
+    print(f"honest_fraction: {honest:.2f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
