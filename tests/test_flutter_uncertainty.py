@@ -32,6 +32,8 @@ from ffad_opt.flutter import FlutterSolver
 from ffad_opt.flutter.sensitivity import BoundarySensitivity
 from ffad_opt.flutter.uncertainty import (draw_parameters, monte_carlo, read_identified, uncertain_boundary)
 from ffad_opt.flutter.sensitivity import ResolveProblem
+from ffad_opt.identify.consider import considered_names
+from ffad_opt.units import FPS_TO_KT
 
 H = 3000.0
 SPEEDS = (30.0, 120.0)
@@ -264,11 +266,23 @@ def test_cli_identified_intervals_json(capsys, small_id, nominal):
     ident = read_identified(small_id, "ffad")
     ref = uncertain_boundary(nominal[0], nominal[1], ident, 0.95)     # the estimates are the nominal values
     assert len(d["points"]) == 2
-    for p, iv in zip(d["points"], ref.intervals):
+    # the considered parameters (the vehicle's priors, not estimated; no 'consider' block in the
+    # file, so their direct effect only): sum_j (dV/dc_j sd_j)^2 from the exact sensitivities
+    veh = ffad_vehicle_with(ident)
+    cons = considered_names(veh, ident.names)
+    sc = BoundarySensitivity(nominal[0].fm, cons).all(nominal[1].points)
+    sd = np.array([veh.priors[c] for c in cons])
+    assert "direct effect only" in " ".join(d["warnings"])
+    for p, iv, s in zip(d["points"], ref.intervals, sc):
         lo, hi = p["speed_ktas_interval"]
         assert lo < p["speed_ktas"] < hi
-        assert [lo, hi] == pytest.approx(iv.speed_ktas_interval, rel=1e-9)
-        assert p["frequency_radps_interval"] == pytest.approx(iv.frequency_radps_interval, rel=1e-9)
+        assert p["speed_ktas_interval_estimated"] == pytest.approx(iv.speed_ktas_interval, rel=1e-9)
+        var_c = float(np.sum((s.dspeed_fps * FPS_TO_KT * sd) ** 2))
+        v = p["variance"]["speed_ktas2"]
+        assert v["estimated"] == pytest.approx(iv.speed_ktas_stderr ** 2, rel=1e-9)
+        assert v["considered"] == pytest.approx(var_c, rel=1e-9)
+        assert hi - lo == pytest.approx(2 * 1.959963985 * np.sqrt(v["estimated"] + var_c), rel=1e-8)
+        assert p["adequacy"]["adequate"] is None and "adequacy unknown" in p["adequacy"]["note"]
         assert set(p["speed_ktas_sensitivity"]) == set(NAMES[:3])
         assert p["monte_carlo"]["solved"] == 200 and len(p["speed_ktas_mc_interval"]) == 2
         mlo, mhi = p["speed_ktas_mc_interval"]
@@ -276,6 +290,23 @@ def test_cli_identified_intervals_json(capsys, small_id, nominal):
     assert d["identified"]["covariance"] == "corrected" and d["identified"]["marginalised"] == ["x0_V"]
     assert d["identified"]["monte_carlo"]["draws"] == 200 and d["identified"]["monte_carlo"]["workers"] == 0
     assert d["identified"]["monte_carlo"]["minimum_draws"] == 200
+
+
+def ffad_vehicle_with(ident):
+    from ffad_opt.vehicle import load_vehicle
+
+    return load_vehicle("ffad").with_params(dict(zip(ident.names, map(float, ident.estimates))))
+
+
+def test_cli_identified_no_consider_is_the_estimated_interval(capsys, small_id, nominal):
+    code, out, err = _cli(capsys, "--identified", str(small_id), "--json", "--no-consider")
+    assert code == 0, err
+    d = json.loads(out)
+    ref = uncertain_boundary(nominal[0], nominal[1], read_identified(small_id, "ffad"), 0.95)
+    for p, iv in zip(d["points"], ref.intervals):
+        assert p["speed_ktas_interval"] == pytest.approx(iv.speed_ktas_interval, rel=1e-9)
+        assert p["frequency_radps_interval"] == pytest.approx(iv.frequency_radps_interval, rel=1e-9)
+        assert "variance" not in p
 
 
 def test_cli_identified_table(capsys, small_id):

@@ -55,6 +55,9 @@ def add_arguments(parser) -> None:
     ident.add_argument("--monte-carlo", type=int, default=None, metavar="N",
                        help="also re-solve the boundary at N parameter draws and report sample quantiles "
                             "(N >= 10 / (1 - confidence): 200 at 95 %%)")
+    ident.add_argument("--no-consider", action="store_true",
+                       help="intervals from the estimates' covariance only (default: they also include the vehicle "
+                            "parameters with a prior that were not estimated; docs/flutter-prediction.md)")
     ident.add_argument("--accept-long-run", action="store_true",
                        help="run a Monte Carlo estimated above 1 h or 2 GB (refused otherwise)")
     ident.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo draws (default: 0)")
@@ -231,8 +234,8 @@ def run(args) -> int:
         id_vehicle, id_check = read_identified_vehicle(args.identified, base, args.vehicle)
     elif args.monte_carlo is not None or args.workers is not None or args.scheduler is not None:
         raise InputError("--monte-carlo / --workers / --scheduler need --identified ID.json")
-    elif args.accept_unconverged or args.accept_long_run:
-        raise InputError("--accept-unconverged / --accept-long-run apply to --identified ID.json only")
+    elif args.accept_unconverged or args.accept_long_run or args.no_consider:
+        raise InputError("--accept-unconverged / --accept-long-run / --no-consider apply to --identified ID.json only")
     if args.identified is not None and args.monte_carlo is not None:
         from ffad_opt.flutter.uncertainty import check_draws
 
@@ -267,6 +270,10 @@ def run(args) -> int:
             uncertain = identified_intervals(solver, result, ident, args.confidence, args.monte_carlo, args.seed,
                                              args.workers, args.scheduler, mc_bar, units=units,
                                              accept_long_run=args.accept_long_run, notify=notify)
+            if not args.no_consider:
+                from ffad_opt.flutter.uncertainty import apply_consider
+
+                apply_consider(uncertain, solver, id_vehicle)
         finally:
             if mc_bar is not None:
                 mc_bar.close()

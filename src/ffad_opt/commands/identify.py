@@ -25,7 +25,7 @@ HELP = ("maximum-likelihood identification of model parameters from flight logs:
 NOT_CONVERGED_EXIT = 3
 PLOT_FILES = ("identify_fit.png", "identify_residuals.png")
 
-_FFAD_ONLY = ("altitude_ft", "airspeed_fps", "x0_mode", "substeps", "set", "start_s", "end_s", "decimate")
+_FFAD_ONLY = ("altitude_ft", "airspeed_fps", "x0_mode", "substeps", "set", "start_s", "end_s", "decimate", "consider")
 
 
 def add_arguments(p) -> None:
@@ -81,6 +81,10 @@ def add_arguments(p) -> None:
     p.add_argument("--residuals-out", metavar="FILE.csv",
                    help="write time, measured, model and residual of every fitted output (internal units) as CSV")
     p.add_argument("--force", action="store_true", help="overwrite existing --plot / --residuals-out files")
+    p.add_argument("--consider", action="store_true",
+                   help="FFAD: also write the estimates' sensitivity to the vehicle parameters with a prior that are "
+                        "held fixed (JSON 'consider'; flutter-boundary --identified then includes them in its "
+                        "intervals; docs/flutter-prediction.md)")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -343,6 +347,18 @@ def _run_ffad_logs(args, spec, logs=None):
     from ffad_opt.identify.adequacy import ffad_adequacy
 
     verdict = ffad_adequacy(ident, _sidecar_noise(args.logs), reference=vehicle.params)
+    if getattr(args, "consider", False):
+        from ffad_opt.identify.consider import consider_sensitivity, considered_names
+
+        cnames = considered_names(vehicle, prob.free)
+        if not cnames:
+            raise InputError(f"--consider: vehicle {vehicle.name!r} has no prior on a parameter that is not free "
+                             "(vehicle file: prior_sd / [priors])")
+        cs = consider_sensitivity(ident, logs, vehicle, prob.free, cnames, dict(
+            outputs=prob.outputs, weights=prob.weights or None, bounds=prob.bounds, start=prob.start,
+            fixed=prob.fixed, estimate_x0=prob.estimate_x0, output_bias=prob.output_bias, substeps=args.substeps,
+            jit=args.jit, method=method, method_options=(spec.method_options.get(method, {}) if spec else {})))
+        info["consider"] = cs.as_dict()
     return dict(result=ident.result, ms=None, t=np.concatenate([d.t for d in d0]), info=info,
                 notes=list(prob.notes) + list(ident.notes), units=OUTPUT_UNITS, adequacy=verdict,
                 param_units=parameter_units(vehicle, ident.gust), title=f"FFAD ({vehicle.name}) from " + (f"{len(logs)} logs" if len(logs) > 1 else str(args.logs[0])))
@@ -443,8 +459,11 @@ def _run_ffad(args, spec):
     method, optimizer = _method(args)
     log = _read_ffad_log(args, args.log)
     single_only = (args.altitude_ft, args.airspeed_fps, args.multistart or None, args.x0_mode == "trim" or None)
-    if ((method or (spec.method if spec is not None else "oem")) == "fem" and "thrust" in log.channels
-            and all(v is None for v in single_only)):
+    if getattr(args, "consider", False) and not ("thrust" in log.channels and all(v is None for v in single_only)):
+        raise InputError("--consider uses the several-log estimate: the log needs a thrust channel, and "
+                         "--altitude-ft / --airspeed-fps / --multistart / --x0-mode trim do not apply")
+    if ((method or (spec.method if spec is not None else "oem")) == "fem" or getattr(args, "consider", False)) \
+            and "thrust" in log.channels and all(v is None for v in single_only):
         return _run_ffad_logs(args, spec, [log])   # filter error with the gust as a state
     with Progress("identify", unit="sensitivity runs") as progress:   # stderr, terminal only
         res_all, prob, jit = identify_ffad(

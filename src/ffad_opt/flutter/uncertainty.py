@@ -48,7 +48,7 @@ from .interval_limits import (DRAWS_PER_TASK, MAX_HALF_WIDTH_FRACTION, MC_MAX_BY
 from .sensitivity import BoundarySensitivity, ResolveProblem, resolve_points
 
 __all__ = ["COVARIANCE_KINDS", "IdentifiedParameters", "PointInterval", "UncertainBoundary", "read_identified",
-           "delta_interval", "draw_parameters", "format_intervals", "identified_from_result", "identified_intervals",
+           "apply_consider", "delta_interval", "draw_parameters", "format_intervals", "identified_from_result", "identified_intervals",
            "monte_carlo", "select_identified", "uncertain_boundary"]
 
 COVARIANCE_KINDS = {"corrected": "corrected", "cramer-rao": "cramer_rao"}
@@ -76,6 +76,9 @@ class IdentifiedParameters:
     #: the identification's adequacy verdict ``{adequate, tests}`` (identify JSON ``adequacy``);
     #: None: the file records none ("adequacy unknown")
     adequacy: dict | None = None
+    #: the identify JSON's ``consider`` block (``dtheta_dc``: the estimates' sensitivity to the
+    #: parameters held fixed, ``identify --consider``); None: not recorded
+    consider: dict | None = None
 
     def adequacy_dict(self) -> dict:
         """The verdict as every point carries it: the file's, or ``adequate: null`` with a note."""
@@ -229,7 +232,12 @@ def read_identified(path, vehicle_name: str, kind: str = "corrected",
     check_covariance_names(names, params, C, key, where)
     warns = convergence_warnings(doc, where, accept_unconverged)
     ident = select_identified(names, est, C, vehicle_name, key, str(path), kinds, where)
-    return replace(ident, warnings=ident.warnings + warns, adequacy=_read_adequacy(doc.get("adequacy"), where))
+    cons = doc.get("consider")
+    if cons is not None and not (isinstance(cons, dict) and isinstance(cons.get("dtheta_dc", {}), dict)):
+        raise InputError(f"{where}: 'consider' must be an object {{names, prior_sd, dtheta_dc}} "
+                         "(written by identify --consider)")
+    return replace(ident, warnings=ident.warnings + warns, adequacy=_read_adequacy(doc.get("adequacy"), where),
+                   consider=cons)
 
 
 def _read_adequacy(doc, where: str) -> dict | None:
@@ -315,6 +323,10 @@ class PointInterval:
     monte_carlo: dict | None = None
     #: what is wrong with the delta-method interval (:func:`interval_checks`); empty if nothing
     warnings: list = field(default_factory=list)
+    #: with considered parameters (:func:`apply_consider`): the variance split and the
+    #: estimated-only interval (the interval fields above are then the total ones)
+    variance: dict | None = None
+    speed_ktas_interval_estimated: list | None = None
 
     @property
     def suspect(self) -> bool:
@@ -327,6 +339,9 @@ class PointInterval:
              "speed_ktas_sensitivity": self.speed_ktas_sensitivity,
              "frequency_radps_sensitivity": self.frequency_radps_sensitivity,
              "interval_suspect": self.suspect, "interval_warnings": list(self.warnings)}
+        if self.variance is not None:
+            d["speed_ktas_interval_estimated"] = self.speed_ktas_interval_estimated
+            d["variance"] = self.variance
         if self.monte_carlo is not None:
             d["speed_ktas_mc_interval"] = self.monte_carlo["speed_ktas_interval"]
             d["frequency_radps_mc_interval"] = self.monte_carlo["frequency_radps_interval"]
@@ -387,6 +402,7 @@ class UncertainBoundary:
     intervals: list                 # PointInterval per result.points
     monte_carlo: dict = field(default_factory=dict)  # {draws, seed, workers | scheduler, seconds}
     units: dict = field(default_factory=dict)
+    consider: dict = field(default_factory=dict)     # considered parameters (apply_consider)
 
     def adequacy_line(self) -> str | None:
         """The warning line of the identification's adequacy (None when adequate)."""
@@ -404,6 +420,8 @@ class UncertainBoundary:
             for w in iv.warnings:
                 out.append(f"at {p.altitude_ft:g} ft the {p.branch} flutter onset at {p.speed_ktas:.2f} KTAS: {w}")
         out += [str(n) for n in self.monte_carlo.get("notes", ())]
+        if self.consider.get("note"):
+            out.append(self.consider["note"])
         return out
 
     def as_dict(self) -> dict:
@@ -420,6 +438,8 @@ class UncertainBoundary:
                            "interval_method": "delta method (exact implicit-function sensitivities)"}
         if self.monte_carlo:
             d["identified"]["monte_carlo"] = dict(self.monte_carlo)
+        if self.consider:
+            d["identified"]["considered"] = dict(self.consider)
         return d
 
 
@@ -458,6 +478,55 @@ def uncertain_boundary(solver, result, ident: IdentifiedParameters, confidence: 
               "method": "Newton re-solve of every point at each draw from the first-order prediction"}
     return UncertainBoundary(result=result, identified=ident, confidence=confidence, intervals=intervals,
                              monte_carlo=mc, units=dict(units or {}))
+
+
+def apply_consider(ub: UncertainBoundary, solver, vehicle) -> None:
+    """Widen the intervals of ``ub`` by the parameters of ``vehicle`` with a prior that were not
+    estimated (:mod:`.consider`): the estimates' sensitivity ``D`` to them from the ID file's
+    ``consider`` block (``identify --consider``), their direct effect on the flutter points from
+    the exact sensitivities.  Without the block ``D`` is taken as 0 (the direct effect only) and
+    a note says so.  The Monte Carlo draws, when run, stay those of the estimates' covariance."""
+    from ffad_opt.identify.consider import ConsiderSensitivity, considered_names
+
+    from .consider import consider_point
+
+    ident = ub.identified
+    names = considered_names(vehicle, ident.names)
+    if not names:
+        return
+    dd = (ident.consider or {}).get("dtheta_dc") or {}
+    D = np.zeros((len(ident.names), len(names)))
+    missing = []
+    for j, c in enumerate(names):
+        col = [dd.get(f, {}).get(c) if isinstance(dd.get(f), dict) else None for f in ident.names]
+        if all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) for v in col):
+            D[:, j] = col
+        else:
+            missing.append(c)
+    cs = ConsiderSensitivity(tuple(ident.names), names, np.array([float(vehicle.priors[c]) for c in names]), D)
+    z = normal_quantile(ub.confidence)
+    if ub.result.points:
+        sens = BoundarySensitivity(solver.fm, names).all(ub.result.points)
+        for pt, iv, sc in zip(ub.result.points, ub.intervals, sens):
+            d = {"speed_ktas": pt.speed_ktas, "speed_ktas_interval": iv.speed_ktas_interval,
+                 "speed_ktas_stderr": iv.speed_ktas_stderr, "frequency_radps": pt.frequency_radps,
+                 "frequency_radps_stderr": iv.frequency_radps_stderr,
+                 "frequency_radps_sensitivity": iv.frequency_radps_sensitivity}
+            consider_point(d, iv.speed_ktas_sensitivity, sc, cs, z, pt.altitude_ft)
+            iv.speed_ktas_interval_estimated = d["speed_ktas_interval_estimated"]
+            iv.speed_ktas_interval, iv.speed_keas_interval = d["speed_ktas_interval"], d["speed_keas_interval"]
+            iv.frequency_radps_interval = d["frequency_radps_interval"]
+            iv.speed_ktas_stderr, iv.frequency_radps_stderr = d["speed_ktas_stderr"], d["frequency_radps_stderr"]
+            iv.variance = d["variance"]
+    ub.consider = {"parameters": {c: {"prior_sd": float(vehicle.priors[c]), "unit": vehicle.units.get(c, "-"),
+                                      "source": vehicle.prior_sources.get(c, "")} for c in names},
+                   "estimate_sensitivity": "from the ID file (identify --consider)" if not missing else
+                   ("partly from the ID file" if len(missing) < len(names) else "not in the ID file")}
+    if missing:
+        ub.consider["note"] = (f"the ID file records no sensitivity of the estimates to {len(missing)} considered "
+                               f"parameter(s) ({', '.join(missing[:4])}{', ...' if len(missing) > 4 else ''}): their "
+                               "part of the intervals is their direct effect only (identify --consider writes the "
+                               "rest)")
 
 
 def identified_intervals(solver, result, ident: IdentifiedParameters, confidence: float = 0.95,
@@ -545,6 +614,12 @@ def format_intervals(ub: UncertainBoundary) -> str:
     for r in limits:
         lines.append(f"{r.altitude_ft:>11g}  {r.branch:<13} {'<= ' + format(r.speed_ktas, '.3f'):>8} "
                      f"no interval: {r.kind} {r.speed_ktas:g} KTAS (onset at or below it, not solved)")
+    if ub.intervals and ub.intervals[0].variance is not None:
+        v = ub.intervals[0].variance
+        top = ", ".join(f"{c['name']} {100 * c['fraction_of_total']:.0f} %" for c in v["largest_considered"][:3])
+        lines.append(f"intervals include {len(ub.consider.get('parameters', {}))} considered parameters (vehicle "
+                     f"priors, not estimated): at the first point {100 * v['considered_fraction']:.0f} % of the "
+                     f"variance is considered" + (f" (largest: {top})" if top else ""))
     if ub.intervals:
         sens = ub.intervals[0].speed_ktas_sensitivity
         lines.append("speed sensitivities (kt per parameter unit) at the first point: "

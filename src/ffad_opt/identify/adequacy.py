@@ -321,6 +321,8 @@ def adequacy_warning(verdict: Mapping | None) -> str | None:
     missing or ``adequate`` is null."""
     if not isinstance(verdict, Mapping) or verdict.get("adequate") is None:
         why = verdict.get("note") if isinstance(verdict, Mapping) else None
+        if why and str(why).startswith(UNKNOWN):
+            return str(why)
         return UNKNOWN + (f" ({why})" if why else "")
     if verdict.get("adequate") is True:
         return None

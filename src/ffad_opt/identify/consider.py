@@ -66,8 +66,12 @@ def information_matrix(prob, method: str, at: Mapping[str, float], R=None, fem_o
     ``fem_options``, :func:`.filter_error.fem_problem`) at the point ``at`` (every estimated
     quantity by name; ``F`` entries as standard deviations) with the noise covariance ``R``
     (variances per output, or its diagonal matrix; None: the residual variances at ``at``).
-    Output error: ``sum S' W R^-1 S`` with the problem's output weights; filter error: the
-    innovations' (:meth:`FilterProblem.information`)."""
+    Output error: ``sum S' W R^-1 S`` with the problem's output weights ``W``; filter error: the
+    innovations' (:meth:`FilterProblem.information`).  This is the Gauss-Newton (Fisher) form:
+    it leaves out the residual curvature ``sum e' W d2y/dtheta dc``, which vanishes with white
+    residuals as N grows but is not nothing on a short record (tests/test_consider.py: the
+    estimate's shift with a wing accelerometer's modal deflection 15 % off on two calm 10 s
+    logs, with a damping or a generalized mass within 3 %)."""
     from .statistics import normal_equations, residual_stats
 
     r = None if R is None else np.asarray(R, float)

@@ -1,0 +1,125 @@
+"""Check of the considered variance (issue 14, item 4): the first-order consider variance of the
+BFF speed against a Monte Carlo over the priors with the estimate made again at every draw.
+
+One campaign (``scripts/make_campaign.py`` defaults: seed 1, three 20 s logs at 36, 40, 43 KTAS,
+3000 ft, turbulence 1 ft/s; joint filter error of C_Q1_alpha, zeta1, omega1 as ``envelope``
+does).  The considered parameters are the FFAD vehicle's priors (``problems/ffad.toml``
+``[priors]``) that are not free.  Predicted: ``var_c = sum_j (g_c,j sd_j)^2`` with
+``g_c = dV/dc + dV/dtheta D`` (:mod:`ffad_opt.identify.consider`, :mod:`ffad_opt.flutter.consider`).
+Monte Carlo: draw ``c_j`` from the priors (independent normals, seed ``--seed``), identify
+again from the same logs with the vehicle at ``c_j`` (start: the nominal estimate), re-solve the
+BFF point exactly (Newton, :func:`ffad_opt.flutter.sensitivity.resolve_points`) at
+``(theta_hat(c_j), c_j)``; the sample variance of ``V_j`` against ``var_c``.  The ratio's
+sampling error is reduced by the linear prediction ``L_j = g_c' (c_j - c0)`` as a control variate
+(its variance ``var_c`` is known exactly): ``var(V) = var_c + var_s(V - L) + 2 cov_s(L, V - L)``;
+both the plain and the control-variate ratios are printed with their standard errors
+(bootstrap, 2000 resamples).  Final line ``considered_variance_ratio: X`` (control variate;
+goal 0.9-1.1).
+
+Usage: python bench/consider_mc.py [--draws 40] [--seed 7] [--scale 1.0]
+(``--scale s`` draws from priors s times their size: s < 1 shows the first-order limit.)
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+
+import numpy as np
+
+FREE = ("C_Q1_alpha", "zeta1", "omega1")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--draws", type=int, default=40)
+    ap.add_argument("--seed", type=int, default=7)
+    ap.add_argument("--scale", type=float, default=1.0)
+    args = ap.parse_args(argv)
+    if args.draws < 5 or not args.scale > 0:
+        print("consider_mc: error: --draws must be at least 5 and --scale positive", file=sys.stderr)
+        return 2
+    from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_vehicle
+    from ffad_opt.flightlog import FlightLog, parse_column
+    from ffad_opt.flutter.sensitivity import BoundarySensitivity, ResolveProblem, resolve_points
+    from ffad_opt.envelope import predict_flutter, _boundary
+    from ffad_opt.identify.consider import consider_sensitivity, considered_names
+    from ffad_opt.identify.ffad_problem import identify_ffad_logs
+    from ffad_opt.units import FPS_TO_KT
+    from ffad_opt.vehicle import load_vehicle
+
+    t0 = time.perf_counter()
+    spec = CampaignSpec(seed=1)
+    logs = []
+    for r in simulate_campaign(spec, truth_vehicle(spec)):
+        ch = {}
+        for col, vals in r.log.items():
+            if col != "time_s":
+                name, _, f = parse_column(col)
+                ch[name] = np.asarray(vals) * f
+        logs.append(FlightLog(r.log["time_s"], ch, metadata=dict(r.metadata)))
+    base = load_vehicle("ffad")
+    opts = {"method": "fem", "jit": "on"}
+    sims: dict = {}
+    ident = identify_ffad_logs(logs, base, free=FREE, simulators=sims, **opts)
+    theta = np.asarray(ident.result.values[:len(FREE)], float)
+    cons = considered_names(base, FREE)
+    cs = consider_sensitivity(ident, logs, base, FREE, cons, opts, sims)
+    pts, _ = predict_flutter(base, FREE, ident.result, spec.altitude_ft, consider=cs)
+    p = pts["eta1"]
+    var_c = p["variance"]["speed_ktas2"]["considered"] * args.scale ** 2
+    # the exact re-solve over (free, considered) at the identified vehicle
+    veh = base.with_params(dict(zip(FREE, map(float, theta))), note="identified")
+    solver, res = _boundary(veh, spec.altitude_ft, (30.0, 120.0))
+    names = FREE + cons
+    bs = BoundarySensitivity(solver.fm, names)
+    bff = [q for q in res.points if q.genesis_mode == "eta1"][:1]
+    sens = bs.all(bff)
+    prob = ResolveProblem.of(bs, sens)
+    g = sens[0].dspeed_fps * FPS_TO_KT
+    gc = g[len(FREE):] + g[:len(FREE)] @ cs.D
+    c0 = np.array([base.params[c] for c in cons])
+    sd = cs.sd * args.scale
+    rng = np.random.default_rng(args.seed)
+    V, L = [], []
+    start = dict(zip(FREE, map(float, theta)))
+    for j in range(args.draws):
+        c = c0 + sd * rng.standard_normal(len(cons))
+        vj = base.with_params(dict(zip(cons, map(float, c))), note="prior draw")
+        rj = identify_ffad_logs(logs, vj, free=FREE, simulators=sims, start=start, **opts)
+        th = np.asarray(rj.result.values[:len(FREE)], float)
+        v, _ = resolve_points(prob, np.concatenate([th, c])[None, :])
+        V.append(float(v[0, 0]) * FPS_TO_KT)
+        L.append(float(gc @ (c - c0)))
+        print(f"  draw {j + 1:>3}: V {V[-1]:.3f} kt (linear {p['speed_ktas'] + L[-1]:.3f}), "
+              f"{'converged' if rj.result.converged else 'NOT converged'}", flush=True)
+    V, L = np.array(V), np.array(L)
+    ok = np.isfinite(V)
+    V, L = V[ok], L[ok]
+    dev = V - np.mean(V)
+
+    def ratios(idx):
+        v, lin = V[idx], L[idx]
+        plain = np.var(v, ddof=1) / var_c
+        r = v - np.mean(v) - (lin - np.mean(lin))
+        cv = (var_c + np.var(r, ddof=1) + 2 * np.cov(lin, r)[0, 1]) / var_c
+        return plain, cv
+
+    plain, cv = ratios(np.arange(len(V)))
+    boot = np.array([ratios(rng.integers(0, len(V), len(V))) for _ in range(2000)])
+    print()
+    print(f"campaign seed 1, {len(cons)} considered parameters, priors x {args.scale:g}; BFF {p['speed_ktas']:.3f} KTAS")
+    print(f"first-order considered sd {np.sqrt(var_c):.4f} kt (estimated part sd "
+          f"{np.sqrt(p['variance']['speed_ktas2']['estimated']):.4f} kt); largest: "
+          + ", ".join(f"{c['name']} {100 * c['fraction_of_total']:.0f} %" for c in p["variance"]["largest_considered"][:3]))
+    print(f"Monte Carlo ({len(V)} draws solved of {args.draws}, re-identified): sd {np.std(dev, ddof=1):.4f} kt, "
+          f"mean shift {np.mean(V) - p['speed_ktas']:+.4f} kt; rms of (V - linear) {np.sqrt(np.mean((V - p['speed_ktas'] - L) ** 2)):.4f} kt")
+    print(f"variance ratio MC / first order: plain {plain:.3f} +- {boot[:, 0].std():.3f}, "
+          f"control variate {cv:.3f} +- {boot[:, 1].std():.3f}")
+    print(f"elapsed_s: {time.perf_counter() - t0:.0f}")
+    print(f"considered_variance_ratio: {cv:.3f}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,151 @@
+"""Consider covariance (issue 14, item 4): vehicle priors, the estimates' sensitivity to the
+parameters held fixed, and the considered share of a flutter interval.
+
+Oracles:
+* ``D = d theta_hat / d c`` (:func:`ffad_opt.identify.consider.consider_sensitivity`, one
+  information matrix at the estimate) against central differences of the estimate made again
+  with ``c`` moved by +-0.2 prior sd (a calm 2-log output-error campaign, converged to 1e-9:
+  the re-estimates are exact to far below the tolerance).  Tolerance 3 % of the column for a
+  damping and a generalized mass; 20 % for a wing accelerometer's modal deflection, where the
+  Gauss-Newton (Fisher) form of ``D`` the issue prescribes, ``-M^-1 J_theta' W J_c``, leaves out
+  the residual curvature ``sum e' W d2y/dtheta dc`` (measured 15 % here; the exact derivative of
+  the gradient, by central differences, agrees with the re-estimation to 1.6 %).
+* the considered variance of the flutter speed (:func:`ffad_opt.flutter.consider.consider_point`)
+  against a Monte Carlo over the priors of the exactly re-solved BFF point at
+  ``(theta_hat + D dc, c0 + dc)`` (4000 draws: the sample variance's relative standard error
+  is sqrt(2/4000) = 2.2 %; tolerance 10 %, the issue's).  The full Monte Carlo with the
+  estimate made again at every draw is ``bench/consider_mc.py`` (docs/flutter-prediction.md).
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from ffad_opt.errors import VehicleDataError
+from ffad_opt.vehicle import load_vehicle
+
+FREE = ("C_Q1_alpha", "zeta1", "omega1")
+CONS = ("zeta2", "accel_wing_fwd_deflection1", "M1")
+
+
+def test_ffad_priors_are_stated_and_the_as_printed_vehicle_has_none():
+    v = load_vehicle("ffad")
+    assert len(v.priors) == 27
+    for n, sd in v.priors.items():
+        src = v.prior_sources[n]
+        assert sd > 0 and ("assumed" in src or "calibrate" in src), n
+    # 20 % of the GVT damping, 1 % of the GVT frequency, 5 % of the FEM generalized mass
+    assert v.priors["zeta2"] == pytest.approx(0.2 * 0.0206, rel=1e-3)
+    assert v.priors["omega1"] == pytest.approx(0.01 * 34.6, rel=1e-3)
+    assert v.priors["M2"] == pytest.approx(0.05 * 0.00772, rel=1e-3)
+    assert load_vehicle("ffad-as-printed").priors == {}
+
+
+@pytest.mark.parametrize("text, pattern", [
+    ('[priors]\nzeta2 = { sd = -0.1, source = "assumed" }\n', "must be a positive number"),
+    ('[priors]\nzeta2 = { sd = 0.001, source = "" }\n', "no source"),
+    ('[priors]\nzeta2 = { sd = 0.001 }\n', r"expected \{ sd = \.\.\., source"),
+    ('[priors]\nCL_bogus = { sd = 0.001, source = "assumed" }\n', "unknown parameter name"),
+    ('[parameters]\nzeta2 = { value = 0.02, source = "x", prior_sd = 0.002 }\n', "prior_sd and prior_source go together"),
+])
+def test_bad_priors_are_one_line_errors(tmp_path, text, pattern):
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "problems"
+    p = tmp_path / "v.toml"
+    p.write_text(f'[vehicle]\nextends = "{root / "ffad.toml"}"\nname = "v"\n\n{text}')
+    with pytest.raises(VehicleDataError, match=pattern):
+        load_vehicle(p)
+
+
+def test_prior_in_a_parameter_entry(tmp_path):
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1] / "problems"
+    p = tmp_path / "v.toml"
+    p.write_text(f'[vehicle]\nextends = "{root / "ffad.toml"}"\nname = "v"\n\n[parameters]\n'
+                 'zeta2 = { value = 0.02, unit = "-", source = "x", prior_sd = 0.003, prior_source = "assumed: test" }\n'
+                 'zeta3 = { value = 0.03, unit = "-", source = "x" }\n')
+    v = load_vehicle(p)
+    assert v.priors["zeta2"] == 0.003 and v.prior_sources["zeta2"] == "assumed: test"
+    assert "zeta3" not in v.priors      # a new value without a prior: none
+
+
+@pytest.fixture(scope="module")
+def ident():
+    from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_vehicle
+    from ffad_opt.flightlog import FlightLog, parse_column
+    from ffad_opt.identify.ffad_problem import identify_ffad_logs
+
+    spec = CampaignSpec(seed=3, speeds_kt=(36.0, 43.0), duration_s=10.0, turbulence_sigma_fps=0.0)
+    logs = []
+    for r in simulate_campaign(spec, truth_vehicle(spec)):
+        ch = {}
+        for col, vals in r.log.items():
+            if col != "time_s":
+                name, _, f = parse_column(col)
+                ch[name] = np.asarray(vals) * f
+        logs.append(FlightLog(r.log["time_s"], ch, metadata=dict(r.metadata)))
+    base = load_vehicle("ffad")
+    sims: dict = {}
+    res = identify_ffad_logs(logs, base, free=FREE, simulators=sims, tol=1e-9, max_iter=100)
+    assert res.result.converged
+    return logs, base, sims, res
+
+
+def test_consider_sensitivity_matches_re_estimation(ident):
+    from ffad_opt.identify.consider import consider_sensitivity
+    from ffad_opt.identify.ffad_problem import identify_ffad_logs
+
+    logs, base, sims, res = ident
+    cs = consider_sensitivity(res, logs, base, FREE, CONS, {}, sims)
+    assert cs.free == FREE and cs.names == CONS and cs.D.shape == (3, 3)
+    theta = np.asarray(res.result.values[:3])
+    start = dict(zip(FREE, map(float, theta)))
+    for j, c in enumerate(CONS):
+        h = 0.2 * base.priors[c]
+        th = []
+        for sgn in (1, -1):
+            r = identify_ffad_logs(logs, base.with_params({c: base.params[c] + sgn * h}), free=FREE, simulators=sims,
+                                   start=start, tol=1e-9, max_iter=100)
+            th.append(np.asarray(r.result.values[:3]))
+        fd = (th[0] - th[1]) / (2 * h)
+        tol = 0.20 if c.startswith("accel_") else 0.03
+        assert np.linalg.norm(cs.D[:, j] - fd) <= tol * np.linalg.norm(fd), (c, cs.D[:, j], fd)
+
+
+def test_considered_variance_matches_monte_carlo_over_the_priors(ident):
+    from ffad_opt.envelope import predict_flutter
+    from ffad_opt.flutter import FlutterSolver
+    from ffad_opt.eom import build_model
+    from ffad_opt.flutter.sensitivity import BoundarySensitivity, ResolveProblem, resolve_points
+    from ffad_opt.identify.consider import consider_sensitivity
+    from ffad_opt.units import FPS_TO_KT
+
+    logs, base, sims, res = ident
+    cs = consider_sensitivity(res, logs, base, FREE, CONS, {}, sims)
+    pts, _ = predict_flutter(base, FREE, res.result, 3000.0, consider=cs)
+    p = pts["eta1"]
+    v = p["variance"]["speed_ktas2"]
+    assert v["total"] == pytest.approx(v["estimated"] + v["considered"], rel=1e-12)
+    assert p["speed_ktas_stderr"] ** 2 == pytest.approx(v["total"], rel=1e-12)
+    assert p["speed_ktas_stderr_estimated"] ** 2 == pytest.approx(v["estimated"], rel=1e-12)
+    top = p["variance"]["largest_considered"]
+    assert [t["variance_ktas2"] for t in top] == sorted((t["variance_ktas2"] for t in top), reverse=True)
+    assert sum(t["variance_ktas2"] for t in top) == pytest.approx(v["considered"], rel=1e-12)
+    # Monte Carlo over the priors: the BFF point re-solved exactly at (theta_hat + D dc, c0 + dc)
+    theta = np.asarray(res.result.values[:3])
+    veh = base.with_params(dict(zip(FREE, map(float, theta))))
+    solver = FlutterSolver(build_model(veh))
+    bres = solver.boundary([3000.0], (30.0, 120.0))
+    bff = [q for q in bres.points if q.genesis_mode == "eta1"][:1]
+    bs = BoundarySensitivity(solver.fm, FREE + CONS)
+    prob = ResolveProblem.of(bs, bs.all(bff))
+    rng = np.random.default_rng(11)
+    dc = cs.sd[None, :] * rng.standard_normal((4000, len(CONS)))
+    c0 = np.array([base.params[c] for c in CONS])
+    thetas = np.hstack([theta[None, :] + dc @ cs.D.T, c0[None, :] + dc])
+    V, _ = resolve_points(prob, thetas)
+    V = V[:, 0] * FPS_TO_KT
+    assert np.isfinite(V).all()
+    assert np.var(V, ddof=1) == pytest.approx(v["considered"], rel=0.10)
