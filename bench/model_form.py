@@ -17,12 +17,12 @@ damping    zeta2, zeta3 10 % lower than the model's (held fixed)
 
 Each campaign is predicted from all its logs like the last step of ``ffad-opt envelope``
 (joint filter-error identification of C_Q1_alpha, zeta1, omega1 from the default vehicle, the
-adequacy verdict, the consider covariance of the vehicle's priors, the BFF boundary with its
-95 % interval).  The timing cases are run twice: as they are (the element missing from the
-model) and with it freed (``+servo_tau_s`` ...).  Per case: coverage of the truth's BFF speed
-by the total interval (estimated + considered) and by the estimated-only one (what the
-interval was before issue 14), the fraction flagged inadequate, the fraction *honest*
-(covered or flagged), the median interval widths.  Final line ``honest_fraction: X``: over
+adequacy verdict, the consider covariance of the vehicle's priors, the BFF and BT points with
+their 95 % intervals).  The timing cases are run twice: as they are (the element missing from
+the model) and with it freed (``+servo_tau_s`` ...).  Per case: coverage of the truth's BFF and
+BT speeds (both inside) by the total intervals (estimated + considered) and by the
+estimated-only ones (what the interval was before issue 14), the fraction flagged inadequate,
+the fraction *honest* (covered or flagged), the median BFF interval widths.  Final line ``honest_fraction: X``: over
 every run of every case, the fraction covered or flagged.
 
 Usage: python bench/model_form.py [--seeds 3] [--first-seed 1] [--cases true,servo,...] [--json OUT]
@@ -32,7 +32,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import time
 from dataclasses import replace
@@ -92,14 +91,24 @@ def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True) ->
     verdict = ffad_adequacy(ident, noise, base.params)
     cs = consider_sensitivity(ident, logs, base, free, considered_names(base, free), opts, sims) if consider else None
     pts, _ = predict_flutter(base, free, ident.result, spec.altitude_ft, consider=cs)
-    tv = truth_flutter(truth, spec.altitude_ft)["eta1"]["speed_ktas"]
+    tf = truth_flutter(truth, spec.altitude_ft)
+    tv = tf["eta1"]["speed_ktas"]
     p = pts["eta1"]
     lo, hi = p["speed_ktas_interval"]
     elo, ehi = p.get("speed_ktas_interval_estimated", p["speed_ktas_interval"])
+    bt = pts["eta2"]
+    tb = tf["eta2"]["speed_ktas"]
+    blo, bhi = bt["speed_ktas_interval"]
+    eblo, ebhi = bt.get("speed_ktas_interval_estimated", bt["speed_ktas_interval"])
     failed = [t.name for t in verdict.tests if not t.passed]
     return {"case": case, "freed": bool(freed and element), "seed": int(seed), "truth_kt": tv,
             "prediction_kt": p["speed_ktas"], "error_kt": p["speed_ktas"] - tv,
-            "covered": bool(lo <= tv <= hi), "covered_estimated": bool(elo <= tv <= ehi),
+            "bt_error_kt": bt["speed_ktas"] - tb, "bt_covered": bool(blo <= tb <= bhi),
+            "bt_covered_estimated": bool(eblo <= tb <= ebhi),
+            # covered: both branches (BFF and BT) inside their intervals
+            "covered": bool(lo <= tv <= hi and blo <= tb <= bhi),
+            "covered_estimated": bool(elo <= tv <= ehi and eblo <= tb <= ebhi),
+            "bff_covered": bool(lo <= tv <= hi), "bff_covered_estimated": bool(elo <= tv <= ehi),
             "width_kt": hi - lo, "width_estimated_kt": ehi - elo, "adequate": verdict.adequate, "failed": failed,
             "advice": verdict.warning(), "converged": bool(ident.result.converged),
             "largest_considered": [c["name"] for c in p.get("variance", {}).get("largest_considered", [])[:3]],
@@ -129,14 +138,17 @@ def main(argv=None) -> int:
         for s in seeds:
             r = run(case, s, freed, sims)
             rows.append(r)
-            print(f"  {case:<8} {'freed' if r['freed'] else '':<5} seed {s}: error {r['error_kt']:+.3f} kt, "
-                  f"width {r['width_kt']:.3f} (estimated {r['width_estimated_kt']:.3f}), covered "
+            print(f"  {case:<8} {'freed' if r['freed'] else '':<5} seed {s}: BFF error {r['error_kt']:+.3f} kt, "
+                  f"BT error {r['bt_error_kt']:+.3f} kt, "
+                  f"BFF width {r['width_kt']:.3f} (estimated {r['width_estimated_kt']:.3f}), covered "
                   f"{'yes' if r['covered'] else 'no'} (estimated {'yes' if r['covered_estimated'] else 'no'}), "
                   f"{'adequate' if r['adequate'] else 'FLAGGED ' + ','.join(r['failed'])}, {r['seconds']:.0f} s",
                   flush=True)
     print()
+    print("covered: the truth's BFF and BT speeds inside their 95 % intervals (total: estimated + considered; "
+          "cov.est: the estimated part only, the interval before issue 14); widths and errors: BFF, kt")
     print(f"{'case':<16} {'n':>3} {'covered':>8} {'cov.est':>8} {'flagged':>8} {'honest':>7} {'med.width':>10} "
-          f"{'med.w.est':>10} {'mean err':>9}")
+          f"{'med.w.est':>10} {'mean err':>9} {'BT err':>8}")
     for case, freed in configs:
         rs = [r for r in rows if r["case"] == case and r["freed"] == freed]
         n = len(rs)
@@ -147,7 +159,7 @@ def main(argv=None) -> int:
         name = case + (" (freed)" if freed else "")
         print(f"{name:<16} {n:>3} {cov:>8.2f} {cove:>8.2f} {flag:>8.2f} {hon:>7.2f} "
               f"{np.median([r['width_kt'] for r in rs]):>10.3f} {np.median([r['width_estimated_kt'] for r in rs]):>10.3f} "
-              f"{np.mean([r['error_kt'] for r in rs]):>+9.3f}")
+              f"{np.mean([r['error_kt'] for r in rs]):>+9.3f} {np.mean([r['bt_error_kt'] for r in rs]):>+8.3f}")
     tr = [r for r in rows if r["case"] == "true"]
     if tr:
         print(f"true model: coverage {sum(r['covered'] for r in tr) / len(tr):.2f}, false alarms "

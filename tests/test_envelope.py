@@ -49,9 +49,29 @@ def test_envelope_predicts_the_truth_bff(campaign, capsys):
     lo, hi = last["speed_ktas_interval"]
     assert abs(last["speed_ktas"] - truth) < 1.5 and lo <= truth <= hi
     assert d["errors_kt"][-1]["model_interval_covers_truth"] is True
-    # the interval narrows with more data
-    first = d["steps"][0]["prediction"]["eta1"]["speed_ktas_interval"]
-    assert hi - lo < first[1] - first[0]
+    # the estimated part of the interval narrows with more data
+    first = d["steps"][0]["prediction"]["eta1"]["speed_ktas_interval_estimated"]
+    elo, ehi = last["speed_ktas_interval_estimated"]
+    assert ehi - elo < first[1] - first[0]
+    # issue 14: every step and point carries the adequacy verdict (the truth is in the model
+    # family: adequate), and the intervals include the considered parameters (the vehicle's 27
+    # priors less the free zeta1, omega1), their variance split and largest contributors
+    assert len(d["considered"]) == 25 and "zeta1" not in d["considered"]
+    for st in d["steps"]:
+        assert st["adequacy"]["adequate"] is True
+        assert {t["name"] for t in st["adequacy"]["tests"]} == {"input_cross_correlation", "whiteness", "residual_rms",
+                                                             "physical_estimates", "convergence"}
+        for g in ("eta1", "eta2"):
+            p = st["prediction"][g]
+            assert p["adequacy"] == st["adequacy"]
+            v = p["variance"]["speed_ktas2"]
+            assert v["total"] == pytest.approx(v["estimated"] + v["considered"], rel=1e-12)
+            assert p["speed_ktas_stderr"] == pytest.approx(v["total"] ** 0.5, rel=1e-12)
+            w = p["speed_ktas_interval"][1] - p["speed_ktas_interval"][0]
+            assert w == pytest.approx(2 * 1.959963985 * v["total"] ** 0.5, rel=1e-8)
+            top = p["variance"]["largest_considered"]
+            assert 1 <= len(top) <= 5 and all(t["name"] in d["considered"] for t in top)
+    assert d["errors_kt"][-1]["model_adequate"] is True
     # classical predictions: nothing to extrapolate from one point; two points give a line
     c1, c2 = d["steps"][0]["classical"], d["steps"][1]["classical"]
     assert c1["damping_linear"]["speed_ktas"] is None and "two" in c1["damping_linear"]["note"]
@@ -130,3 +150,41 @@ def test_envelope_refuses_an_unconverged_identification_unless_accepted(campaign
     assert all(s["converged"] is False for s in d["steps"])
     warned = [n for n in d["notes"] if n.startswith("warning: the identification from") and "did not converge" in n]
     assert len(warned) == 3            # each log alone (k = 1 and the test points), logs 1..2
+
+
+def test_envelope_flags_a_late_response_in_json_table_and_plot(campaign, tmp_path, capsys):
+    """The campaign's logs with every response column one sample (20 ms) late: a delay the model
+    lacks; every step is flagged (the residual-input test, with the delay advice) in the JSON,
+    the table ([!] and a warning line) and the plot; --no-consider gives the estimated interval."""
+    import numpy as np
+
+    from ffad_opt.flightlog import read_log, write_log
+
+    out, m, logs = campaign
+    late = []
+    for lg in logs:
+        log = read_log(lg)
+        ch = {k: (v if k.startswith("delta") or k == "thrust" else np.concatenate([v[:1], v[:-1]]))
+              for k, v in log.channels.items()}
+        from ffad_opt.flightlog import FlightLog
+
+        p = tmp_path / (str(lg).rsplit("/", 1)[-1])
+        write_log(p, FlightLog(log.time_s, ch, metadata=dict(log.metadata)))
+        late.append(str(p))
+    plot = tmp_path / "plot"
+    code = main(["envelope", *late, "--free", FREE, "--json", "--no-consider", "--plot", str(plot)])
+    d = json.loads(capsys.readouterr().out)
+    assert code == 0
+    assert d["considered"] == {}
+    for st in d["steps"]:
+        a = st["adequacy"]
+        assert a["adequate"] is False
+        cc = next(t for t in a["tests"] if t["name"] == "input_cross_correlation")
+        assert not cc["passed"] and cc["statistic"] > 3 and "residuals lag the inputs" in cc["advice"]
+        assert "variance" not in st["prediction"]["eta1"]
+    assert (plot / "envelope.png").stat().st_size > 0
+    code = main(["envelope", *late, "--free", FREE, "--no-consider"])
+    text = capsys.readouterr().out
+    assert code == 0
+    assert text.count("[!] model inadequate") == 4          # 2 steps x 2 branches
+    assert "warning: k = 2: model inadequate: input_cross_correlation: residuals lag the inputs" in text
