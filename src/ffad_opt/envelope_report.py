@@ -32,10 +32,14 @@ def format_envelope(res: EnvelopeResult) -> str:
     for i, t in enumerate(res.test_points, 1):
         lines.append(f"  {i:>2}  {t.log[-32:]:<32} {t.airspeed_ktas:7.2f} {t.qbar_psf:7.3f} " + " ".join(
             f"{t.damping[g]:9.4f} {t.margin[g]:11.4g}" for g in BRANCHES))
+    cons = bool(res.considered)
+    if cons:
+        lines.append(f"intervals include {len(res.considered)} considered parameters (vehicle priors, not estimated: "
+                     "consider covariance); 'estimated part': the interval of the estimates' covariance alone")
     for g, short in BRANCHES.items():
         lines.append("")
         lines.append(f"  {'k':>2}  {short + ' KTAS':>9} {pct + ' interval':>20} {'rad/s':>7} {pct + ' rad/s':>16}"
-                     f" {'damp lin':>9} {'damp quad':>9} {'ZW':>9}")
+                     f" {'damp lin':>9} {'damp quad':>9} {'ZW':>9}" + (f" {'estimated part':>20} {'consid.':>7}  largest considered" if cons else ""))
         for s in res.steps:
             p = s.points.get(g)
             c = s.classical[g]
@@ -45,8 +49,14 @@ def format_envelope(res: EnvelopeResult) -> str:
                 continue
             lo, hi = p["speed_ktas_interval"]
             wl, wh = p["frequency_radps_interval"]
+            extra = ""
+            if cons and "speed_ktas_interval_estimated" in p:
+                el, eh = p["speed_ktas_interval_estimated"]
+                var = p["variance"]
+                top = ", ".join(c["name"] for c in var["largest_considered"][:2])
+                extra = f" {f'[{el:.3f}, {eh:.3f}]':>20} {100 * var['considered_fraction']:6.0f}%  {top}"
             lines.append(f"  {s.k:>2}  {p['speed_ktas']:9.3f} {f'[{lo:.3f}, {hi:.3f}]':>20} "
-                         f"{p['frequency_radps']:7.3f} {f'[{wl:.2f}, {wh:.2f}]':>16} {cl}"
+                         f"{p['frequency_radps']:7.3f} {f'[{wl:.2f}, {wh:.2f}]':>16} {cl}{extra}"
                          + ("  [!] model inadequate" if s.adequate is False else ""))
         d = res.default.get(g)
         lines.append(f"      default model ({res.vehicle}): "
@@ -159,9 +169,9 @@ def plot_envelope(res: EnvelopeResult, directory, writer=None) -> list:
     if bad:
         from ffad_opt.identify.adequacy import adequacy_warning
 
-        text = "\n".join(f"warning k = {s.k}: {adequacy_warning(s.adequacy)}" for s in bad)
-        fig.text(0.01, 0.005, _wrap(text, 170), fontsize=7, color="red", va="bottom", ha="left")
-        fig.tight_layout(rect=(0, 0.06 + 0.035 * min(len(bad), 4), 1, 1))
+        text = _wrap("\n".join(f"warning k = {s.k}: {adequacy_warning(s.adequacy)}" for s in bad), 170)
+        fig.text(0.01, 0.005, text, fontsize=7, color="red", va="bottom", ha="left")
+        fig.tight_layout(rect=(0, min(0.5, 0.02 + 0.032 * (text.count("\n") + 1)), 1, 1))
     else:
         fig.tight_layout()
     out = []
