@@ -149,3 +149,39 @@ def test_considered_variance_matches_monte_carlo_over_the_priors(ident):
     V = V[:, 0] * FPS_TO_KT
     assert np.isfinite(V).all()
     assert np.var(V, ddof=1) == pytest.approx(v["considered"], rel=0.10)
+
+
+def test_identify_consider_then_flutter_boundary_identified(tmp_path, capsys):
+    """``identify --consider`` writes D; ``flutter-boundary --identified`` uses it: the considered
+    variance of each point is sum_j ((dV/dc_j + g_theta' D_j) sd_j)^2 with the file's D, the
+    adequacy verdict of the file is on every point, and a malformed block is one line, exit 2."""
+    import json
+
+    from ffad_opt.campaign import CampaignSpec, write_campaign
+    from ffad_opt.cli import main
+
+    m = write_campaign(CampaignSpec(seed=3, speeds_kt=(36.0, 43.0), duration_s=10.0, turbulence_sigma_fps=0.0),
+                       tmp_path / "c")
+    logs = [str(tmp_path / "c" / x["log"]) for x in m["logs"]]
+    assert main(["identify", *logs, "--free", ",".join(FREE), "--consider", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    cons = doc["consider"]
+    assert len(cons["names"]) == 25 and set(cons["dtheta_dc"]) == set(FREE)
+    idf = tmp_path / "id.json"
+    idf.write_text(json.dumps(doc))
+    assert main(["flutter-boundary", "--identified", str(idf), "--altitudes-ft", "3000", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["identified"]["considered"]["estimate_sensitivity"] == "from the ID file (identify --consider)"
+    assert not any("direct effect only" in w for w in out["warnings"])
+    assert out["identified"]["adequacy"] == doc["adequacy"]
+    for p in out["points"]:
+        assert p["adequacy"] == doc["adequacy"]
+        top = p["variance"]["largest_considered"][0]
+        g = sum(p["speed_ktas_sensitivity"][f] * cons["dtheta_dc"][f][top["name"]] for f in FREE)
+        assert top["dspeed_ktas_total"] == pytest.approx(top["dspeed_ktas_direct"] + g, rel=1e-9, abs=1e-12)
+        assert top["variance_ktas2"] == pytest.approx((top["dspeed_ktas_total"] * top["prior_sd"]) ** 2, rel=1e-9)
+    doc["consider"] = [1, 2]
+    idf.write_text(json.dumps(doc))
+    assert main(["flutter-boundary", "--identified", str(idf), "--altitudes-ft", "3000"]) == 2
+    err = capsys.readouterr().err
+    assert "'consider' must be an object" in err and len(err.strip().splitlines()) == 1
