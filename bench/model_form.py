@@ -22,11 +22,15 @@ their 95 % intervals).  The timing cases are run twice: as they are (the element
 the model) and with it freed (``+servo_tau_s`` ...).  Per case: coverage of the truth's BFF and
 BT speeds (both inside) by the total intervals (estimated + considered) and by the
 estimated-only ones (what the interval was before issue 14), the fraction flagged inadequate,
-the fraction *honest* (covered or flagged), the median BFF interval widths.  Final line ``honest_fraction: X``: over
+the fraction *honest* (covered or flagged; ``hon.est``: the same with the estimated-only
+intervals), the median BFF interval widths.  Final line ``honest_fraction: X``: over
 every run of every case, the fraction covered or flagged.
 
-Usage: python bench/model_form.py [--seeds 3] [--first-seed 1] [--cases true,servo,...] [--json OUT]
-Default (3 seeds, 9 configurations) ~15 min on 2 shared cores; ``--seeds 10`` for the study.
+Usage: python bench/model_form.py [--seeds 2] [--first-seed 1] [--cases true,servo,...] [--json OUT]
+Default (2 seeds, 9 configurations, 18 campaigns) ~15 min on the 2 shared cores once the compile
+cache is warm (the first run compiles the filter libraries of the freed elements: a freed
+``output_delay_s`` puts Pade states on every response channel, several minutes of C compile on
+the loaded machine); ``--seeds 10`` for the study.
 """
 from __future__ import annotations
 
@@ -118,7 +122,7 @@ def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True) ->
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seeds", type=int, default=3, help="campaigns per case (default 3; 10 for the study)")
+    ap.add_argument("--seeds", type=int, default=2, help="campaigns per case (default 2; 10 for the study)")
     ap.add_argument("--first-seed", type=int, default=1)
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--json", default=None, metavar="OUT.json")
@@ -147,8 +151,8 @@ def main(argv=None) -> int:
     print()
     print("covered: the truth's BFF and BT speeds inside their 95 % intervals (total: estimated + considered; "
           "cov.est: the estimated part only, the interval before issue 14); widths and errors: BFF, kt")
-    print(f"{'case':<16} {'n':>3} {'covered':>8} {'cov.est':>8} {'flagged':>8} {'honest':>7} {'med.width':>10} "
-          f"{'med.w.est':>10} {'mean err':>9} {'BT err':>8}")
+    print(f"{'case':<16} {'n':>3} {'covered':>8} {'cov.est':>8} {'flagged':>8} {'honest':>7} {'hon.est':>8} "
+          f"{'med.width':>10} {'med.w.est':>10} {'mean err':>9} {'BT err':>8}")
     for case, freed in configs:
         rs = [r for r in rows if r["case"] == case and r["freed"] == freed]
         n = len(rs)
@@ -156,8 +160,9 @@ def main(argv=None) -> int:
         cove = sum(r["covered_estimated"] for r in rs) / n
         flag = sum(not r["adequate"] for r in rs) / n
         hon = sum(r["covered"] or not r["adequate"] for r in rs) / n
+        hone = sum(r["covered_estimated"] or not r["adequate"] for r in rs) / n
         name = case + (" (freed)" if freed else "")
-        print(f"{name:<16} {n:>3} {cov:>8.2f} {cove:>8.2f} {flag:>8.2f} {hon:>7.2f} "
+        print(f"{name:<16} {n:>3} {cov:>8.2f} {cove:>8.2f} {flag:>8.2f} {hon:>7.2f} {hone:>8.2f} "
               f"{np.median([r['width_kt'] for r in rs]):>10.3f} {np.median([r['width_estimated_kt'] for r in rs]):>10.3f} "
               f"{np.mean([r['error_kt'] for r in rs]):>+9.3f} {np.mean([r['bt_error_kt'] for r in rs]):>+8.3f}")
     tr = [r for r in rows if r["case"] == "true"]
@@ -172,6 +177,8 @@ def main(argv=None) -> int:
 
         Path(args.json).write_text(json.dumps(rows, indent=1))
     honest = sum(r["covered"] or not r["adequate"] for r in rows) / len(rows)
+    hon_est = sum(r["covered_estimated"] or not r["adequate"] for r in rows) / len(rows)
+    print(f"honest_fraction_estimated_only: {hon_est:.2f} (the intervals without the considered parameters)")
     print(f"honest_fraction: {honest:.2f}")
     return 0
 
