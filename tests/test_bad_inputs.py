@@ -254,7 +254,7 @@ def test_calm_log_with_filter_error_says_why(capsys):
 def test_calm_fem_message_names_the_log():
     """The Riccati failure of the random-walk form on a calm log is turned into the same advice."""
     from ffad_opt.flightlog import read_log
-    from ffad_opt.identify.ffad_problem import calm_fem_message
+    from ffad_opt.identify.ffad_noise import calm_fem_message
 
     msg = calm_fem_message([read_log(LOG)], "no stabilizing solution")
     assert msg.startswith("--method fem: ffad_3000ft_60fps_3211_delta3.csv records no turbulence")

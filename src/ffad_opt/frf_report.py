@@ -13,12 +13,22 @@ from ffad_opt import frequency_response as fr
 from ffad_opt import model_frf as mf
 from ffad_opt.errors import InputError
 
-__all__ = ["FRFRequest", "Record", "record_of_log", "record_of_problem", "record_report", "frf_report", "identified_estimates", "report_text", "COHERENCE_GOOD", "EOM_OUTPUT"]
+__all__ = ["FRFRequest", "Record", "record_of_log", "record_of_problem", "record_report", "frf_report", "identified_estimates", "report_text", "COHERENCE_GOOD", "EOM_OUTPUT", "eom_output"]
 
 COHERENCE_GOOD = 0.6
 """Lines with multiple coherence at least this are summarised in the text (estimate vs model)."""
 EOM_OUTPUT = {"altitude": "h"}
 """Log channel -> model output name where they differ (every other channel has the model's name)."""
+
+
+def eom_output(channel: str, vehicle) -> str:
+    """The model output a log channel measures on ``vehicle``: :data:`EOM_OUTPUT`, and theta / q
+    as the vehicle's IMU reads them (``[vehicle] imu``: mean axes, or the centre body's
+    ``theta_cg`` / ``q_cg``; :data:`ffad_opt.vehicle.IMU_KINDS`)."""
+    from ffad_opt.vehicle import IMU_KINDS
+
+    imu = dict(zip(("theta", "q"), IMU_KINDS[getattr(vehicle, "imu", "mean-axes")]))
+    return imu.get(channel, EOM_OUTPUT.get(channel, channel))
 
 
 BAND_TEXT = {
@@ -194,7 +204,7 @@ def _channels(log, vehicle, req: FRFRequest) -> tuple[list, list]:
             raise InputError(f"--inputs: {', '.join(still)} constant in the log (no excitation)")
     lay = layout_of(vehicle)
     model_out = set(lay.output_names)
-    avail = [c for c in ch if c not in INPUT_CHANNELS and c not in surf and EOM_OUTPUT.get(c, c) in model_out]
+    avail = [c for c in ch if c not in INPUT_CHANNELS and c not in surf and eom_output(c, vehicle) in model_out]
     if req.outputs is None:
         outputs = [c for c in avail if c != "altitude" and np.ptp(ch[c]) > 0]
         if not outputs:
@@ -274,7 +284,7 @@ def record_report(rec: Record, vehicle, req: FRFRequest, timing_values: Mapping[
         raise InputError("the log has no altitude / airspeed channel for the model's condition: give "
                          "--altitude-ft and --airspeed-fps")
     commands = rec.commands
-    mdl = mf.model_frf(vehicle, alt, V, inputs, [EOM_OUTPUT.get(o, o) for o in outputs], timing_values, commands)
+    mdl = mf.model_frf(vehicle, alt, V, inputs, [eom_output(o, vehicle) for o in outputs], timing_values, commands)
     f = est.f_hz[keep]
     Hm = mf.sampled_frf(mdl.response, f, fs, req.hold)
     H, rad, coh, mcoh = est.H[keep], est.radius[keep], est.coherence[keep], est.multiple_coherence[keep]

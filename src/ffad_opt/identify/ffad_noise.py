@@ -57,7 +57,7 @@ from .filter_error import noise_name
 __all__ = ["DEFAULT_NOISE_STATES", "NOISE_UNITS", "GUST_STATE", "DRYDEN_STATE", "GUST_MODELS", "DEFAULT_GUST",
            "GUST_NOISE", "GUST_NOISE_START", "DRYDEN_NOISE_START", "DRYDEN_X0", "gust_state_name",
            "gust_noise_start", "check_gust", "noise_units", "default_ffad_noise", "ffad_gust_model",
-           "scale_length_expression"]
+           "scale_length_expression", "calm_fem_message", "calm_fem_note"]
 
 #: gust-state forms of :func:`ffad_gust_model` (module doc); the first is the default
 GUST_MODELS = ("dryden", "random-walk")
@@ -204,3 +204,26 @@ def ffad_gust_model(vehicle, outputs=None, gust: str = DEFAULT_GUST, scale_ft=No
     return OutputErrorModel("ffad", STATE_NAMES + (gust_state_name(gust),), INPUT_NAMES[:4] + ("thrust_lbf",), outputs,
                             PARAMETER_NAMES + EXTRA_PARAMS, f, g, constants={},
                             defaults={**dict(vehicle.params), "thrust_offset": 0.0})
+
+
+def calm_fem_message(logs, exc) -> str:
+    """The message of a filter-error run whose Riccati equation failed: on a log without (or
+    with little) turbulence the gust process noise is not identifiable (it goes to zero, and
+    with it the stabilizing filter gain), so the answer is output error."""
+    calm = [str(lg.source.name if lg.source is not None else f"log {i + 1}") for i, lg in enumerate(logs)
+            if lg.source is not None and "turbulence" not in lg.metadata and "generator" in lg.metadata]
+    which = (f"{', '.join(calm)} record{'' if len(calm) > 1 else 's'} no turbulence (no '# turbulence:' line), so "
+             if calm else "")
+    return (f"--method fem: {which}the gust process noise F12_12 is not identifiable from "
+            f"{'these logs' if len(logs) > 1 else 'this log'} (the filter Riccati equation failed: {exc}); "
+            "use --method oem for a calm log")
+
+
+def calm_fem_note(logs) -> str:
+    """The note of a filter-error fit whose gust process noise went to its bound 0: the logs
+    show no turbulence, so the filter gain is zero and the estimate is output error's."""
+    calm = [str(lg.source.name if lg.source is not None else f"log {i + 1}") for i, lg in enumerate(logs)
+            if lg.source is not None and "turbulence" not in lg.metadata and "generator" in lg.metadata]
+    which = f" ({', '.join(calm)} record{'' if len(calm) > 1 else 's'} no turbulence)" if calm else ""
+    return (f"--method fem: the gust process noise F12_12 went to its bound 0{which}: no turbulence is seen, the "
+            "filter gain is zero and this is the output-error estimate; use --method oem for a calm log")

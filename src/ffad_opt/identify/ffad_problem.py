@@ -280,29 +280,6 @@ def uncommon_channel_notes(logs, names, outputs) -> list[str]:
     return out
 
 
-def calm_fem_message(logs, exc) -> str:
-    """The message of a filter-error run whose Riccati equation failed: on a log without (or
-    with little) turbulence the gust process noise is not identifiable (it goes to zero, and
-    with it the stabilizing filter gain), so the answer is output error."""
-    calm = [str(lg.source.name if lg.source is not None else f"log {i + 1}") for i, lg in enumerate(logs)
-            if lg.source is not None and "turbulence" not in lg.metadata and "generator" in lg.metadata]
-    which = (f"{', '.join(calm)} record{'' if len(calm) > 1 else 's'} no turbulence (no '# turbulence:' line), so "
-             if calm else "")
-    return (f"--method fem: {which}the gust process noise F12_12 is not identifiable from "
-            f"{'these logs' if len(logs) > 1 else 'this log'} (the filter Riccati equation failed: {exc}); "
-            "use --method oem for a calm log")
-
-
-def calm_fem_note(logs) -> str:
-    """The note of a filter-error fit whose gust process noise went to its bound 0: the logs
-    show no turbulence, so the filter gain is zero and the estimate is output error's."""
-    calm = [str(lg.source.name if lg.source is not None else f"log {i + 1}") for i, lg in enumerate(logs)
-            if lg.source is not None and "turbulence" not in lg.metadata and "generator" in lg.metadata]
-    which = f" ({', '.join(calm)} record{'' if len(calm) > 1 else 's'} no turbulence)" if calm else ""
-    return (f"--method fem: the gust process noise F12_12 went to its bound 0{which}: no turbulence is seen, the "
-            "filter gain is zero and this is the output-error estimate; use --method oem for a calm log")
-
-
 def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[str] | None = None,
                        weights: dict | None = None, bounds: dict | None = None, start: dict | None = None,
                        fixed: dict | None = None, estimate_x0: Sequence[str] = ("V", "h"),
@@ -465,7 +442,7 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
     build_s = time.perf_counter() - t0
     st = {k: float(v_start.params[k] if k in v_start.params else tsetup.values[k]) for k in free}
     if information_at is not None:
-        from .consider import information_matrix
+        from .information import information_matrix
 
         fem_opts = None
         if method == "fem":
@@ -492,13 +469,14 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
                 model.states, prob.outputs, [d.Z for d in data], [float(d.t[1] - d.t[0]) for d in data]))
         if method == "fem" and "jit" not in opts:   # the filter recursion's own compile decision
             opts["jit"] = use_jit(jit, sum(len(d.t) for d in data), n_theta * FEM_JIT_WEIGHT)
+        from .ffad_noise import GUST_NOISE, calm_fem_message, calm_fem_note
+
         try:
             res = run_method(method, prob, st, opts, max_iter=max_iter, tol=tol, optimizer=optimizer)
         except IdentificationError as exc:
             if method != "fem" or "Riccati" not in str(exc):
                 raise
             raise IdentificationError(calm_fem_message(logs, exc)) from None
-        from .ffad_noise import GUST_NOISE
 
         if method == "fem" and GUST_NOISE in res.names and res.values[res.names.index(GUST_NOISE)] == 0.0:
             notes.append(calm_fem_note(logs))
