@@ -82,13 +82,18 @@ class StepPrediction:
     classical: dict                  # genesis -> {name: Extrapolation}
     test_points: list = field(default_factory=list)
     identify_s: float = 0.0
+    #: ``--auto-structure``: the :class:`~ffad_opt.identify.structure_choice.StructureChoice` of this step
+    structure: object = None
 
     def as_dict(self) -> dict:
         cl = {g: {n: e.as_dict() for n, e in c.items()} for g, c in self.classical.items()}
-        return {"k": self.k, "logs": list(self.logs), "estimates": dict(self.estimates),
-                "stderr": dict(self.stderr), "converged": self.converged, "prediction": self.points,
-                "classical": cl.get("eta1", {}), "classical_bt": cl.get("eta2", {}),
-                "test_points": [t.as_dict() for t in self.test_points], "identify_s": self.identify_s}
+        d = {"k": self.k, "logs": list(self.logs), "estimates": dict(self.estimates),
+             "stderr": dict(self.stderr), "converged": self.converged, "prediction": self.points,
+             "classical": cl.get("eta1", {}), "classical_bt": cl.get("eta2", {}),
+             "test_points": [t.as_dict() for t in self.test_points], "identify_s": self.identify_s}
+        if self.structure is not None:
+            d["structure"] = self.structure.as_dict()
+        return d
 
 
 @dataclass
@@ -105,8 +110,16 @@ class EnvelopeResult:
     units: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     elapsed_s: float = 0.0
+    #: ``--auto-structure``: the timing elements chosen after the last log (None: not asked)
+    structure: object = None
 
     def as_dict(self) -> dict:
+        d = self._as_dict()
+        if self.structure is not None:
+            d["structure"] = self.structure.as_dict()
+        return d
+
+    def _as_dict(self) -> dict:
         return {"vehicle": self.vehicle, "free": list(self.free),
                 "free_units": {n: self.units.get(n, "-") for n in self.free}, "altitude_ft": self.altitude_ft,
                 "confidence": self.confidence, "covariance": self.covariance,
@@ -288,7 +301,8 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
 def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = None,
              speed_range_kt=(30.0, 120.0), confidence: float = 0.95, covariance: str = "corrected",
              jit: str = "auto", progress=None, names: Sequence[str] | None = None,
-             identify_options: dict | None = None, truth=None, accept_unconverged: bool = False) -> EnvelopeResult:
+             identify_options: dict | None = None, truth=None, accept_unconverged: bool = False,
+             auto_structure: bool = False) -> EnvelopeResult:
     """Predictions from the first k of ``logs`` (paths or FlightLogs, flight order), k = 1..n.
 
     ``free``: vehicle parameters estimated (any Table 5 coefficient, modal frequency or
@@ -301,6 +315,11 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     ``truth``: the truth vehicle of simulated logs (default: from the logs' JSON sidecars).
     An identification that does not converge is an :class:`InputError` (its estimates are the last
     iterate) unless ``accept_unconverged``; then it is predicted from and noted in ``notes``.
+    ``auto_structure``: at each step k the joint fit of logs 1..k (with the elements chosen so
+    far) is checked for adequacy and, when it fails, the timing elements are tried and kept by
+    the likelihood-ratio test (:mod:`ffad_opt.identify.structure_choice`); log k's own fit (its
+    test point) uses the elements chosen at step k; the chosen elements are nuisance parameters
+    of the prediction (they do not enter the flutter boundary of the airframe).
     """
     from ffad_opt.flightlog import FlightLog, read_log
     from ffad_opt.flutter.inputs import parse_speed_range
@@ -351,9 +370,15 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
         notes.append(f"warning: the identification from {what} did not converge ({r.message}); predicted from its "
                      "last iterate because of --accept-unconverged")
 
+    joint, chosen_at, choices = {}, [()] * n, [None] * n
+    if auto_structure:
+        joint, chosen_at, choices = _auto_structure(logs, labels, paths, vehicle, free, opts, sims, tick, converged)
     single = []
-    for lab, lg in zip(labels, logs):
-        single.append(identify_ffad_logs([lg], vehicle, free=free, simulators=sims, **opts))
+    for i, (lab, lg) in enumerate(zip(labels, logs)):
+        if auto_structure and i == 0:
+            single.append(joint[1])
+            continue
+        single.append(identify_ffad_logs([lg], vehicle, free=free + chosen_at[i], simulators=sims, **opts))
         converged(single[-1].result, f"log {lab} alone")
         tick()
     conds = [_condition(lg) for lg in logs]
@@ -374,10 +399,13 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     steps = []
     for k in range(1, n + 1):
         t1 = time.perf_counter()
-        ident = single[0] if k == 1 else identify_ffad_logs(logs[:k], vehicle, free=free, simulators=sims, **opts)
-        if k > 1:
-            tick()
-            converged(ident.result, f"logs 1..{k}")
+        if auto_structure:
+            ident = joint[k]
+        else:
+            ident = single[0] if k == 1 else identify_ffad_logs(logs[:k], vehicle, free=free, simulators=sims, **opts)
+            if k > 1:
+                tick()
+                converged(ident.result, f"logs 1..{k}")
         r = ident.result
         if k == n:
             notes.extend(nt for nt in ident.notes if nt.startswith(UNCOMMON_NOTE))
@@ -387,7 +415,7 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
         notes += [f"k = {k}: {w}" for w in step_notes]
         steps.append(StepPrediction(k, labels[:k], dict(zip(free, map(float, r.values[:len(free)]))), sd,
                                     bool(r.converged), pts, _classical(tests[:k], float(altitude_ft)),
-                                    tests[:k], time.perf_counter() - t1))
+                                    tests[:k], time.perf_counter() - t1, choices[k - 1]))
     _, dres = _boundary(vehicle, float(altitude_ft), speed_range_kt)
     notes += [f"default model: {r.describe()}" for r in dres.range_limits]
     default = {}
@@ -405,7 +433,39 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     units = parameter_units(vehicle)
     notes.append(f"identification method: {opts['method']}")
     return EnvelopeResult(vehicle.name, free, float(altitude_ft), float(confidence), covariance, tests, steps,
-                          default, truth_pts, {k: units.get(k, "-") for k in free}, notes, time.perf_counter() - t0)
+                          default, truth_pts, {k: units.get(k, "-") for k in free}, notes, time.perf_counter() - t0,
+                          choices[-1])
+
+
+def _auto_structure(logs, labels, paths, vehicle, free, opts, sims, tick, converged):
+    """Per step k the joint fit of logs 1..k with the timing elements chosen so far, and, when
+    its verdict is inadequate, the structure choice over the remaining elements
+    (:func:`~ffad_opt.identify.structure_choice.choose_structure`): ``({k: fit}, [elements
+    chosen at step k], [StructureChoice of step k])``."""
+    from ffad_opt.flightlog import surface_columns
+    from ffad_opt.identify.ffad_problem import identify_ffad_logs
+    from ffad_opt.identify.structure_choice import candidates, choose_structure, ffad_adequacy, sidecar_noise
+
+    commands = all(surface_columns(lg) == "commands" for lg in logs)
+    joint, chosen_at, choices = {}, [], []
+    chosen: tuple = ()
+    for k in range(1, len(logs) + 1):
+        noise = sidecar_noise(paths[:k])
+
+        def fit(fr, k=k):
+            return identify_ffad_logs(logs[:k], vehicle, free=fr, simulators=sims, **opts)
+
+        first = fit(free + chosen)
+        tick()
+        cands = candidates(commands, first.result.outputs, free + chosen, getattr(vehicle, "timing", {}))
+        ident, ch = choose_structure(fit, free + chosen, cands, first=first,
+                                     adequacy_of=lambda r: ffad_adequacy(r, vehicle, noise))
+        converged(ident.result, f"logs 1..{k}" if k > 1 else f"log {labels[0]} alone")
+        chosen = chosen + ch.chosen
+        joint[k] = ident
+        chosen_at.append(chosen)
+        choices.append(ch)
+    return joint, chosen_at, choices
 
 
 def identification_method(paths) -> str:

@@ -66,6 +66,13 @@ def format_envelope(res: EnvelopeResult) -> str:
         de = res.as_dict()["default_error_kt"]
         if de is not None:
             lines.append(f"  default model: {de:+.3f}")
+    if any(s.structure is not None for s in res.steps):
+        lines.append("")
+        lines.append("structure (--auto-structure; timing elements kept by the likelihood-ratio test):")
+        for s in res.steps:
+            if s.structure is not None:
+                lines += [f"  k = {s.k}: {ln.strip()}" if i == 0 else "  " + ln for i, ln in
+                          enumerate(s.structure.lines())]
     lines.append("")
     lines.append("classical: damping ratio of the branch linear in dynamic pressure through the two highest test "
                  "points (damp lin) and quadratic through all (damp quad); Zimmerman-Weissenburger margin of the "

@@ -24,6 +24,10 @@ def add_arguments(p) -> None:
     p.add_argument("--method", choices=("auto", "oem", "fem"), default="auto",
                    help="identification method: output error, filter error (process noise: the gust as a "
                         "state), or auto (default: fem when the logs' sidecars record turbulence, else oem)")
+    p.add_argument("--auto-structure", action="store_true",
+                   help="when a step's identification is inadequate, try the timing elements (servo_tau_s, "
+                        "input_delay_s on logs of commands; output_delay_<group>_s, sensor_filter_<group>_hz) "
+                        "and keep those the likelihood-ratio test supports (level 0.01 per round)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument("--plot", metavar="DIR", default=None,
                    help="write the prediction-against-number-of-logs plot (PNG and SVG) into DIR")
@@ -70,7 +74,7 @@ def run(args) -> int:
         env = envelope(args.logs, vehicle, free, altitude_ft=args.altitude_ft, confidence=args.confidence,
                        covariance=args.covariance, speed_range_kt=speed,
                        identify_options={"max_iter": args.max_iter, "method": args.method}, progress=bar,
-                       accept_unconverged=args.accept_unconverged)
+                       accept_unconverged=args.accept_unconverged, auto_structure=args.auto_structure)
     finally:
         if bar is not None:
             bar.close()

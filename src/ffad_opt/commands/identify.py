@@ -25,7 +25,8 @@ HELP = ("maximum-likelihood identification of model parameters from flight logs:
 NOT_CONVERGED_EXIT = 3
 PLOT_FILES = ("identify_fit.png", "identify_residuals.png")
 
-_FFAD_ONLY = ("altitude_ft", "airspeed_fps", "x0_mode", "substeps", "set", "start_s", "end_s", "decimate")
+_FFAD_ONLY = ("altitude_ft", "airspeed_fps", "x0_mode", "substeps", "set", "start_s", "end_s", "decimate",
+              "auto_structure")
 
 
 def add_arguments(p) -> None:
@@ -81,6 +82,10 @@ def add_arguments(p) -> None:
     p.add_argument("--residuals-out", metavar="FILE.csv",
                    help="write time, measured, model and residual of every fitted output (internal units) as CSV")
     p.add_argument("--force", action="store_true", help="overwrite existing --plot / --residuals-out files")
+    p.add_argument("--auto-structure", action="store_true",
+                   help="FFAD: when the adequacy verdict fails, try the timing elements (servo_tau_s, "
+                        "input_delay_s on logs of commands; output_delay_<group>_s, sensor_filter_<group>_hz) "
+                        "and keep those the likelihood-ratio test supports (level 0.01 per round)")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -307,13 +312,28 @@ def _run_ffad_logs(args, spec, logs=None):
                                  outputs=_names(args.outputs, "--outputs"),
                                  estimate_x0=_names(args.estimate_x0, "--estimate-x0"),
                                  output_bias=_names(args.bias, "--bias"))
-    ident = identify_ffad_logs(
-        logs, vehicle, free=prob.free, outputs=prob.outputs, weights=prob.weights or None, bounds=prob.bounds,
-        start=prob.start, fixed=prob.fixed, estimate_x0=prob.estimate_x0, output_bias=prob.output_bias,
-        substeps=args.substeps, max_iter=args.max_iter or (spec.max_iter if spec else 50),
-        tol=args.tol or (spec.tol if spec else 1e-4),
-        optimizer=optimizer or (spec.optimizer if spec else "gauss-newton"), jit=args.jit, method=method,
-        method_options=(spec.method_options.get(method, {}) if spec else {}))
+    sims: dict = {}
+
+    def fit(free):
+        return identify_ffad_logs(
+            logs, vehicle, free=free, outputs=prob.outputs, weights=prob.weights or None, bounds=prob.bounds,
+            start=prob.start, fixed=prob.fixed, estimate_x0=prob.estimate_x0, output_bias=prob.output_bias,
+            substeps=args.substeps, max_iter=args.max_iter or (spec.max_iter if spec else 50),
+            tol=args.tol or (spec.tol if spec else 1e-4),
+            optimizer=optimizer or (spec.optimizer if spec else "gauss-newton"), jit=args.jit, method=method,
+            method_options=(spec.method_options.get(method, {}) if spec else {}), simulators=sims)
+
+    ident = fit(prob.free)
+    structure = None
+    if getattr(args, "auto_structure", False):
+        from ffad_opt.flightlog import surface_columns
+        from ffad_opt.identify.structure_choice import candidates, choose_structure, ffad_adequacy
+
+        noise = _sidecar_noise(args.logs)
+        cands = candidates(all(surface_columns(lg) == "commands" for lg in logs), ident.result.outputs, prob.free,
+                           getattr(vehicle, "timing", {}))
+        ident, structure = choose_structure(fit, prob.free, cands, first=ident,
+                                            adequacy_of=lambda r: ffad_adequacy(r, vehicle, noise))
     import numpy as np
 
     d0 = ident.data
@@ -346,8 +366,10 @@ def _run_ffad_logs(args, spec, logs=None):
     surf = [j for j, n in enumerate(ident.problem.model.inputs) if n.startswith("delta")]
     verdict = adequacy(ident.result, U[:, surf], [ident.problem.model.inputs[j] for j in surf],
                        _sidecar_noise(args.logs), reference=vehicle.params)
+    if structure is not None:
+        info["structure"] = structure.as_dict()
     return dict(result=ident.result, ms=None, t=np.concatenate([d.t for d in d0]), info=info,
-                notes=list(prob.notes) + list(ident.notes), units=OUTPUT_UNITS, adequacy=verdict,
+                notes=list(prob.notes) + list(ident.notes), units=OUTPUT_UNITS, adequacy=verdict, structure=structure,
                 param_units=parameter_units(vehicle, ident.gust), title=f"FFAD ({vehicle.name}) from " + (f"{len(logs)} logs" if len(logs) > 1 else str(args.logs[0])))
 
 
@@ -457,6 +479,13 @@ def _run_ffad(args, spec):
         raise InputError("give the FFAD flight log(s) to identify from (DATA)")
     if len(args.logs) > 1:
         return _run_ffad_logs(args, spec)
+    if getattr(args, "auto_structure", False):   # the several-log estimate (one segment) chooses the structure
+        for opt, bad in (("--altitude-ft", args.altitude_ft), ("--airspeed-fps", args.airspeed_fps),
+                         ("--multistart", args.multistart or None), ("--x0-mode trim", args.x0_mode == "trim" or None)):
+            if bad is not None:
+                raise InputError(f"{opt} cannot be combined with --auto-structure (the log's first 0.2 s give "
+                                 "its condition)")
+        return _run_ffad_logs(args, spec, [_read_ffad_log(args, args.log)])
     vehicle = load(args)
     method, optimizer = _method(args)
     log = _read_ffad_log(args, args.log)

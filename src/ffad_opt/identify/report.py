@@ -176,6 +176,10 @@ def print_report(report) -> None:
         print(f"  warning: {adequacy_line}")
     for nt in report["notes"]:
         print(f"  note: {nt}")
+    if report.get("structure") is not None:
+        print()
+        for ln in report["structure"].lines():
+            print(f"  {ln}")
     if report.get("plots"):
         print()
         for pth in report["plots"]:
