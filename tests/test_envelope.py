@@ -130,3 +130,41 @@ def test_envelope_refuses_an_unconverged_identification_unless_accepted(campaign
     assert all(s["converged"] is False for s in d["steps"])
     warned = [n for n in d["notes"] if n.startswith("warning: the identification from") and "did not converge" in n]
     assert len(warned) == 3            # each log alone (k = 1 and the test points), logs 1..2
+
+
+def test_envelope_modal_estimates_from_the_record(campaign, capsys):
+    """``--classical-from record``: each test point carries the record's model-free estimates
+    (``ffad_opt.modal_estimation``) beside its model's; eta1 is within 5 % (frequency) and 0.04
+    (damping ratio) of the truth's linear-model root at the log's condition (36 and 43 KTAS), its
+    95 % jackknife intervals cover it (seeded), and the classical damping extrapolation is made
+    from the record's damping ratios (its BFF speed within 1.5 kt of the truth's 44.86 KTAS, as the
+    model-based prediction of issue 8)."""
+    from ffad_opt.campaign import CampaignSpec, truth_vehicle
+    from ffad_opt.eom import build_model
+    from ffad_opt.flutter import FlutterModel
+    from ffad_opt.flutter.classical import branch_roots
+
+    out, m, logs = campaign
+    code = main(["envelope", *logs, "--free", FREE, "--classical-from", "record", "--json"])
+    d = json.loads(capsys.readouterr().out)
+    assert code == 0 and d["classical_from"] == "record"
+    fm = FlutterModel(build_model(truth_vehicle(CampaignSpec())))
+    tps = d["steps"][-1]["test_points"]
+    for tp in tps:
+        lam = branch_roots(fm, tp["altitude_ft"], [tp["airspeed_fps"]], ("eta1",))["eta1"][0]
+        w0, z0 = abs(lam.imag), -lam.real / abs(lam)
+        e = tp["modal_estimate"]["modes"]["eta1"]
+        assert abs(e["frequency_radps"] / w0 - 1) < 0.05 and abs(e["damping_ratio"] - z0) < 0.04, (e, w0, z0)
+        lo, hi = e["frequency_radps_interval"]
+        zl, zh = e["damping_ratio_interval"]
+        assert lo <= w0 <= hi and zl <= z0 <= zh
+        assert tp["modal_estimate"]["model"]["eta1"]["damping_ratio"] == pytest.approx(tp["damping_ratio"]["eta1"], rel=1e-12)
+    lin = d["steps"][-1]["classical"]["damping_linear"]
+    assert lin["data"]["value"] == [t["modal_estimate"]["modes"]["eta1"]["damping_ratio"] for t in tps]
+    assert abs(lin["speed_ktas"] - m["truth"]["flutter"]["eta1"]["speed_ktas"]) < 1.5
+    # the short period is not resolved from a 10 s record: no margin from the record, said so
+    assert d["steps"][-1]["classical"]["flutter_margin"]["speed_ktas"] is None
+    assert "model-free estimate not found" in d["steps"][-1]["classical"]["flutter_margin"]["note"]
+    code = main(["envelope", *logs, "--free", FREE, "--modal-estimates"])
+    text = capsys.readouterr().out
+    assert code == 0 and "model-free modal estimates" in text and "not found" in text

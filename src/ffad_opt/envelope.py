@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Sequence
 
 import numpy as np
@@ -57,16 +57,44 @@ class TestPoint:
     damping: dict          # genesis -> damping ratio of the branch (positive stable)
     margin: dict           # genesis -> Zimmerman-Weissenburger F with the partner, (rad/s)^4
     frequency_radps: dict  # genesis -> |Im lambda|
+    #: ``--modal-estimates``: the model-free estimates of the record (:class:`~ffad_opt.modal_estimation.ModalEstimate`)
+    modal: object = None
+    #: genesis -> the test point's own model root of every branch computed (flutter branches and partners)
+    roots: dict = field(default_factory=dict)
 
     @property
     def airspeed_ktas(self) -> float:
         return self.airspeed_fps * FPS_TO_KT
 
     def as_dict(self) -> dict:
-        return {"log": self.log, "airspeed_ktas": self.airspeed_ktas, "airspeed_fps": self.airspeed_fps,
-                "zeta": self.damping.get("eta1"), "flutter_margin": self.margin.get("eta1"),
-                "altitude_ft": self.altitude_ft, "qbar_psf": self.qbar_psf, "damping_ratio": dict(self.damping),
-                "flutter_margin_radps4": dict(self.margin), "frequency_radps": dict(self.frequency_radps)}
+        d = {"log": self.log, "airspeed_ktas": self.airspeed_ktas, "airspeed_fps": self.airspeed_fps,
+             "zeta": self.damping.get("eta1"), "flutter_margin": self.margin.get("eta1"),
+             "altitude_ft": self.altitude_ft, "qbar_psf": self.qbar_psf, "damping_ratio": dict(self.damping),
+             "flutter_margin_radps4": dict(self.margin), "frequency_radps": dict(self.frequency_radps)}
+        if self.modal is not None:
+            d["modal_estimate"] = self.modal.as_dict()
+            d["modal_estimate"]["flutter_margin_radps4"] = self.record_margin()
+            d["modal_estimate"]["model"] = {g: {"frequency_radps": float(abs(r.imag)),
+                                                "damping_ratio": float(-r.real / abs(r))}
+                                            for g, r in self.roots.items()}
+        return d
+
+    def record_damping(self) -> dict:
+        """Genesis -> the record's damping ratio of the branch (None: not estimated)."""
+        return {g: (self.modal.modes[g].damping_ratio if self.modal is not None and g in self.modal.modes else None)
+                for g in BRANCHES}
+
+    def record_margin(self) -> dict:
+        """Genesis -> the Zimmerman-Weissenburger margin of the record's roots of the branch and
+        its partner (None when either is not estimated)."""
+        from ffad_opt.flutter.classical import PARTNER_BRANCH, flutter_margin
+
+        out = {}
+        for g in BRANCHES:
+            a = self.modal.eigenvalue(g) if self.modal is not None else None
+            b = self.modal.eigenvalue(PARTNER_BRANCH[g]) if self.modal is not None else None
+            out[g] = None if a is None or b is None else flutter_margin(a, b)
+        return out
 
 
 @dataclass
@@ -112,11 +140,15 @@ class EnvelopeResult:
     elapsed_s: float = 0.0
     #: ``--auto-structure``: the timing elements chosen after the last log (None: not asked)
     structure: object = None
+    #: ``--modal-estimates`` / ``--classical-from``: what the classical extrapolations use (None: not asked)
+    classical_from: str | None = None
 
     def as_dict(self) -> dict:
         d = self._as_dict()
         if self.structure is not None:
             d["structure"] = self.structure.as_dict()
+        if self.classical_from is not None:
+            d["classical_from"] = self.classical_from
         return d
 
     def _as_dict(self) -> dict:
@@ -201,7 +233,8 @@ def _test_point(name, vehicle, V, h):
     damp = {g: float(damping_ratio(roots[g][0])) for g in BRANCHES}
     marg = {g: flutter_margin(roots[g][0], roots[PARTNER_BRANCH[g]][0]) for g in BRANCHES}
     freq = {g: float(abs(roots[g][0].imag)) for g in BRANCHES}
-    return TestPoint(name, float(V), float(h), float(dynamic_pressure_psf(V, h)), damp, marg, freq)
+    return TestPoint(name, float(V), float(h), float(dynamic_pressure_psf(V, h)), damp, marg, freq,
+                     roots={b: complex(roots[b][0]) for b in need})
 
 
 def sidecar_truth(paths, vehicle):
@@ -234,19 +267,50 @@ def sidecar_truth(paths, vehicle):
         return None
 
 
-def _classical(points: Sequence[TestPoint], altitude_ft: float) -> dict:
-    from ffad_opt.flutter.classical import extrapolate_damping, extrapolate_flutter_margin
+def _classical(points: Sequence[TestPoint], altitude_ft: float, source: str = "model") -> dict:
+    """The classical extrapolations of the test points' damping and margin: from each log's
+    own identified model (``source="model"``) or from the record's model-free estimates
+    (``"record"``; a branch missing at any test point gives no extrapolation, said in its note)."""
+    from ffad_opt.flutter.classical import Extrapolation, extrapolate_damping, extrapolate_flutter_margin
 
     V = [p.airspeed_fps for p in points]
     H = [p.altitude_ft for p in points]
     out = {}
     for g in BRANCHES:
-        z = [p.damping[g] for p in points]
-        F = [p.margin[g] for p in points]
-        out[g] = {f"damping_{fit}": extrapolate_damping(V, z, H, fit, reference_altitude_ft=altitude_ft)
-                  for fit in DAMPING_FITS}
-        out[g]["flutter_margin"] = extrapolate_flutter_margin(V, F, H, reference_altitude_ft=altitude_ft)
+        if source == "record":
+            z = [p.record_damping()[g] for p in points]
+            F = [p.record_margin()[g] for p in points]
+        else:
+            z = [p.damping[g] for p in points]
+            F = [p.margin[g] for p in points]
+        out[g] = {}
+        for fit in DAMPING_FITS:
+            if any(x is None for x in z):
+                out[g][f"damping_{fit}"] = Extrapolation(
+                    "damping", f"{fit} in dynamic pressure (record)", len(points), None, None, None, None,
+                    note=f"the record gives no {g} damping at every test point (model-free estimate not found)")
+            else:
+                out[g][f"damping_{fit}"] = extrapolate_damping(V, z, H, fit, reference_altitude_ft=altitude_ft)
+        if any(x is None for x in F):
+            out[g]["flutter_margin"] = Extrapolation(
+                "flutter-margin", "F = a q^2 + b q + c in dynamic pressure (record)", len(points), None, None, None,
+                None, note=f"the record gives no {g} or partner root at every test point (model-free estimate "
+                           "not found)")
+        else:
+            out[g]["flutter_margin"] = extrapolate_flutter_margin(V, F, H, reference_altitude_ft=altitude_ft)
     return out
+
+
+def _modal(log, vehicle, V, h, confidence):
+    """The record's model-free modal estimates (:func:`ffad_opt.modal_estimation.modal_estimate`),
+    its roots named by the start vehicle's branch roots at the log's condition."""
+    from ffad_opt.eom import build_model
+    from ffad_opt.flutter import FlutterModel
+    from ffad_opt.flutter.classical import branch_roots
+    from ffad_opt.modal_estimation import BRANCHES as MODES, modal_estimate
+
+    roots = branch_roots(FlutterModel(build_model(vehicle)), h, [V], MODES)
+    return modal_estimate(log, {g: roots[g][0] for g in MODES}, confidence=confidence)
 
 
 def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 120.0), confidence: float = 0.95,
@@ -302,7 +366,8 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
              speed_range_kt=(30.0, 120.0), confidence: float = 0.95, covariance: str = "corrected",
              jit: str = "auto", progress=None, names: Sequence[str] | None = None,
              identify_options: dict | None = None, truth=None, accept_unconverged: bool = False,
-             auto_structure: bool = False) -> EnvelopeResult:
+             auto_structure: bool = False, modal_estimates: bool = False,
+             classical_from: str = "model") -> EnvelopeResult:
     """Predictions from the first k of ``logs`` (paths or FlightLogs, flight order), k = 1..n.
 
     ``free``: vehicle parameters estimated (any Table 5 coefficient, modal frequency or
@@ -320,6 +385,10 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     the likelihood-ratio test (:mod:`ffad_opt.identify.structure_choice`); log k's own fit (its
     test point) uses the elements chosen at step k; the chosen elements are nuisance parameters
     of the prediction (they do not enter the flutter boundary of the airframe).
+    ``modal_estimates``: every test point also gets the record's model-free estimates of the
+    flutter-relevant modes (:mod:`ffad_opt.modal_estimation`); ``classical_from="record"`` (implies
+    them) extrapolates those instead of the roots of each log's identified model (default
+    ``"model"``).
     """
     from ffad_opt.flightlog import FlightLog, read_log
     from ffad_opt.flutter.inputs import parse_speed_range
@@ -328,6 +397,9 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
 
     t0 = time.perf_counter()
     normal_quantile(confidence)
+    if classical_from not in ("model", "record"):
+        raise InputError(f"classical_from {classical_from!r}: choose model or record")
+    modal_estimates = modal_estimates or classical_from == "record"
     if covariance not in ("corrected", "cramer-rao"):
         raise InputError(f"covariance {covariance!r}: choose corrected or cramer-rao")
     if isinstance(speed_range_kt, str):
@@ -393,9 +465,11 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
 
     atmosphere.check_altitude(float(altitude_ft))
     tests = []
-    for lab, s, (V, h) in zip(labels, single, conds):
+    for i, (lab, s, (V, h)) in enumerate(zip(labels, single, conds)):
         est = dict(zip(free, map(float, s.result.values[:len(free)])))
         tests.append(_test_point(lab, vehicle.with_params(est, note="identified (one log)"), V, h))
+        if modal_estimates:
+            tests[-1] = replace(tests[-1], modal=_modal(logs[i], vehicle, V, h, confidence))
     steps = []
     for k in range(1, n + 1):
         t1 = time.perf_counter()
@@ -414,7 +488,7 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
                                   notes=step_notes)
         notes += [f"k = {k}: {w}" for w in step_notes]
         steps.append(StepPrediction(k, labels[:k], dict(zip(free, map(float, r.values[:len(free)]))), sd,
-                                    bool(r.converged), pts, _classical(tests[:k], float(altitude_ft)),
+                                    bool(r.converged), pts, _classical(tests[:k], float(altitude_ft), classical_from),
                                     tests[:k], time.perf_counter() - t1, choices[k - 1]))
     _, dres = _boundary(vehicle, float(altitude_ft), speed_range_kt)
     notes += [f"default model: {r.describe()}" for r in dres.range_limits]
@@ -432,9 +506,14 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
                 truth_pts[p.genesis_mode] = _point_dict(p)
     units = parameter_units(vehicle)
     notes.append(f"identification method: {opts['method']}")
+    if modal_estimates:
+        from ffad_opt.modal_estimation import METHOD
+
+        notes.append(f"model-free modal estimates: {METHOD}; roots named by the start vehicle's; classical "
+                     f"extrapolations from the {'record' if classical_from == 'record' else 'identified models'}")
     return EnvelopeResult(vehicle.name, free, float(altitude_ft), float(confidence), covariance, tests, steps,
                           default, truth_pts, {k: units.get(k, "-") for k in free}, notes, time.perf_counter() - t0,
-                          choices[-1])
+                          choices[-1], classical_from if modal_estimates else None)
 
 
 def _auto_structure(logs, labels, paths, vehicle, free, opts, sims, tick, converged):

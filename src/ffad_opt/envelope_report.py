@@ -32,6 +32,8 @@ def format_envelope(res: EnvelopeResult) -> str:
     for i, t in enumerate(res.test_points, 1):
         lines.append(f"  {i:>2}  {t.log[-32:]:<32} {t.airspeed_ktas:7.2f} {t.qbar_psf:7.3f} " + " ".join(
             f"{t.damping[g]:9.4f} {t.margin[g]:11.4g}" for g in BRANCHES))
+    if any(t.modal is not None for t in res.test_points):
+        lines += _modal_lines(res)
     for g, short in BRANCHES.items():
         lines.append("")
         lines.append(f"  {'k':>2}  {short + ' KTAS':>9} {pct + ' interval':>20} {'rad/s':>7} {pct + ' rad/s':>16}"
@@ -81,6 +83,38 @@ def format_envelope(res: EnvelopeResult) -> str:
     for nt in res.notes:
         lines.append(f"note: {nt}")
     return "\n".join(lines)
+
+
+def _modal_lines(res: EnvelopeResult) -> list[str]:
+    """The record's model-free estimates beside each test point's model-based values."""
+    from ffad_opt.modal_estimation import BRANCHES as MODES
+
+    pct = f"{100 * res.confidence:g} %"
+    out = [f"model-free modal estimates (from the record; {pct} jackknife intervals) beside the test point's model:"]
+    out.append(f"  {'#':>2}  {'mode':<12} {'rad/s':>8} {pct + ' interval':>18} {'model':>8}   {'zeta':>7} "
+               f"{pct + ' interval':>18} {'model':>7}")
+    for i, t in enumerate(res.test_points, 1):
+        if t.modal is None:
+            continue
+        for g in MODES:
+            m = t.modal.modes.get(g)
+            r = t.roots.get(g)
+            mw = abs(r.imag) if r is not None else None
+            mz = -r.real / abs(r) if r is not None else None
+            mws = f"{mw:8.3f}" if mw is not None else f"{'':>8}"
+            mzs = f"{mz:7.4f}" if mz is not None else f"{'':>7}"
+            if m is None or not m.found:
+                out.append(f"  {i:>2}  {g:<12} {'-':>8} {'not found':>18} {mws}   {'-':>7} {'':>18} {mzs}")
+                continue
+            wi = (f"[{m.frequency_radps_interval[0]:.2f}, {m.frequency_radps_interval[1]:.2f}]"
+                  if m.frequency_radps_interval else "no interval")
+            zi = (f"[{m.damping_ratio_interval[0]:.3f}, {m.damping_ratio_interval[1]:.3f}]"
+                  if m.damping_ratio_interval else "no interval")
+            out.append(f"  {i:>2}  {g:<12} {m.frequency_radps:8.3f} {wi:>18} {mws}   {m.damping_ratio:7.4f} "
+                       f"{zi:>18} {mzs}")
+    if res.classical_from == "record":
+        out.append("  (the classical extrapolations below use these record estimates)")
+    return out
 
 
 PLOT_STEM = "envelope"

@@ -28,7 +28,8 @@ Which root is which mode
     start vehicle's branch root at the log's condition) is taken, when within
     :data:`MATCH_TOLERANCE` of it; every estimated root is used once.  The values are the
     record's.  A branch without a match (e.g. the torsion modes eta2/eta3, above the band of a
-    0.2-8 Hz multisine) is reported as not found, not guessed.
+    0.2-8 Hz multisine) is reported as not found, not guessed; so is a mode above
+    :data:`NYQUIST_FRACTION` of the Nyquist frequency (eta3 of the FFAD at 50 Hz).
 Uncertainty: delete-one-block jackknife
     The record is cut into :data:`BLOCKS` contiguous blocks; the estimate is repeated with each
     block left out (the rest as one or two contiguous segments, whose Hankel columns are
@@ -49,7 +50,7 @@ from typing import Mapping, Sequence
 import numpy as np
 from scipy import stats
 
-__all__ = ["ORDERS", "BLOCK_ROWS", "BLOCKS", "MATCH_TOLERANCE", "BRANCHES", "RESPONSES", "METHOD",
+__all__ = ["NYQUIST_FRACTION", "ORDERS", "BLOCK_ROWS", "BLOCKS", "MATCH_TOLERANCE", "BRANCHES", "RESPONSES", "METHOD",
            "ModeEstimate", "ModalEstimate", "subspace_roots", "modal_estimate", "log_signals"]
 
 #: state dimensions of the subspace models (short period, 1st bending, phugoid and spare roots);
@@ -61,6 +62,8 @@ BLOCK_ROWS = 15
 BLOCKS = 8
 #: largest |lambda - lambda_ref| / |lambda_ref| of a matched root
 MATCH_TOLERANCE = 0.2
+#: roots above this fraction of the Nyquist frequency are not used (aliasing, no resolution)
+NYQUIST_FRACTION = 0.8
 #: the flutter-relevant branches: the flutter branches and their coupling partners (classical margin)
 BRANCHES = ("eta1", "short-period", "eta2", "eta3")
 #: response channels used (those present in the log)
@@ -181,10 +184,11 @@ def _prepare(U: np.ndarray, Y: np.ndarray):
     return clean(U), clean(Y)
 
 
-def _match(roots: np.ndarray, refs: Mapping[str, complex], tol: float) -> dict:
-    """Branch -> the estimated root (upper half plane) nearest its reference (relative
-    distance within ``tol``), every root used once, branches in order of their best distance."""
-    up = [r for r in roots if r.imag > 1e-6]
+def _match(roots: np.ndarray, refs: Mapping[str, complex], tol: float, w_max: float = math.inf) -> dict:
+    """Branch -> the estimated root (upper half plane, below ``w_max`` rad/s) nearest its
+    reference (relative distance within ``tol``), every root used once, branches in order of
+    their best distance."""
+    up = [r for r in roots if 1e-6 < r.imag < w_max]
     pairs = sorted(((abs(r - complex(ref)) / abs(complex(ref)), g, i) for g, ref in refs.items() if ref is not None
                     for i, r in enumerate(up)), key=lambda x: x[0])
     out, used = {}, set()
@@ -240,7 +244,7 @@ def modal_estimate(log, references: Mapping[str, complex], *, confidence: float 
             if len(idx) > 2 * block_rows + 1:
                 u, y = _prepare(U[idx] / su, Y[idx] / sy)
                 segs.append((u, y))
-        per_order = [_match(r, refs, tol) for r in subspace_roots(segs, dt, orders, block_rows)]
+        per_order = [_match(r, refs, tol, w_max) for r in subspace_roots(segs, dt, orders, block_rows)]
         out = {}
         for g in refs:
             got = [m[g] for m in per_order if g in m]
@@ -248,7 +252,8 @@ def modal_estimate(log, references: Mapping[str, complex], *, confidence: float 
                 out[g] = complex(np.median([x.real for x in got]), np.median([x.imag for x in got]))
         return out
 
-    refs = {g: complex(r) for g, r in references.items() if r is not None}
+    w_max = NYQUIST_FRACTION * math.pi / dt
+    refs = {g: complex(r) for g, r in references.items() if r is not None and abs(complex(r).imag) < w_max}
     matched = run([np.arange(N)], refs)
     edges = np.linspace(0, N, blocks + 1).astype(int)
     reps = {g: [] for g in matched}
@@ -263,6 +268,10 @@ def modal_estimate(log, references: Mapping[str, complex], *, confidence: float 
     tq = float(stats.t.ppf(0.5 + 0.5 * confidence, blocks - 1))
     modes = {}
     for g in references:
+        if g not in refs:
+            modes[g] = ModeEstimate(g, None, None, note=f"above {NYQUIST_FRACTION:g} x the Nyquist frequency "
+                                    f"({w_max:.1f} rad/s): not estimable at the log's sample rate")
+            continue
         if g not in matched:
             modes[g] = ModeEstimate(g, None, None, note="no root of the record near this mode (not excited in "
                                     "the record's band, or too heavily damped)")

@@ -28,6 +28,12 @@ def add_arguments(p) -> None:
                    help="when a step's identification is inadequate, try the timing elements (servo_tau_s, "
                         "input_delay_s on logs of commands; output_delay_<group>_s, sensor_filter_<group>_hz) "
                         "and keep those the likelihood-ratio test supports (level 0.01 per round)")
+    p.add_argument("--modal-estimates", action="store_true",
+                   help="also estimate frequency and damping of the flutter-relevant modes straight from each "
+                        "record (subspace identification, jackknife intervals) and print them beside the model's")
+    p.add_argument("--classical-from", choices=("model", "record"), default="model",
+                   help="roots the classical damping / flutter-margin extrapolations use: each log's identified "
+                        "model (default) or the record's model-free estimates (implies --modal-estimates)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument("--plot", metavar="DIR", default=None,
                    help="write the prediction-against-number-of-logs plot (PNG and SVG) into DIR")
@@ -74,7 +80,8 @@ def run(args) -> int:
         env = envelope(args.logs, vehicle, free, altitude_ft=args.altitude_ft, confidence=args.confidence,
                        covariance=args.covariance, speed_range_kt=speed,
                        identify_options={"max_iter": args.max_iter, "method": args.method}, progress=bar,
-                       accept_unconverged=args.accept_unconverged, auto_structure=args.auto_structure)
+                       accept_unconverged=args.accept_unconverged, auto_structure=args.auto_structure,
+                       modal_estimates=args.modal_estimates, classical_from=args.classical_from)
     finally:
         if bar is not None:
             bar.close()
