@@ -42,6 +42,8 @@ def one(truth: dict, seed: int, tmp: Path):
     veh = load_vehicle("ffad")
     res = simulate(3000, 60, "multisine", ("delta2", "delta3", "delta4"), 2.0, 10.0, 50.0, noise=True, seed=seed,
                    structural_sensors=True, overrides={"servo_tau_s": 0.0, **truth})
+    # the surface columns are commands also when the truth has no element (commands = deflections)
+    res.metadata["surface_columns"] = "commands"
     path = tmp / f"log_{seed}.csv"
     res.write(path)
     lg = read_log(path)

@@ -109,7 +109,10 @@ def _simulate(tmp, name, extra):
 def logs(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("structure")
     servo = _simulate(tmp, "servo", ["--set", "servo_tau_s=0.02"])
-    none = _simulate(tmp, "none", ["--set", "servo_tau_s=0"])   # a log of commands, no element
+    none = _simulate(tmp, "none", [])
+    # a log of commands without an element (commands = deflections): the metadata line added
+    text = none.read_text()
+    none.write_text(text.replace("\n", "\n# surface_columns: commands\n", 1))
     for p in (servo, none):
         assert "# surface_columns: commands" in p.read_text()[:4000]
     return servo, none
@@ -129,7 +132,7 @@ def test_identify_auto_structure_chooses_the_servo(logs, capsys):
     est = s["element_estimates"]["servo_tau_s"]
     assert abs(est["value"] - 0.02) < 3 * est["stderr"] and est["stderr"] < 0.002
     p = {q["name"]: q for q in d["parameters"]}
-    assert p["servo_tau_s"]["value"] == est["value"]
+    assert p["servo_tau_s"]["estimate"] == est["value"]
     assert d["adequacy"]["adequate"] is True
 
 
@@ -162,3 +165,16 @@ def test_auto_structure_bad_input(tmp_path, capsys):
     rc = main(["identify", str(log), "--free", "CL_alpha", "--auto-structure", "--altitude-ft", "3000"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "--auto-structure" in err[0], err
+
+
+def test_envelope_auto_structure_says_what_it_chose(logs, capsys):
+    """``envelope --auto-structure`` on the servo log: step 1's joint fit is inadequate, the
+    servo is chosen (text and JSON), and the prediction is made with it as a nuisance parameter."""
+    rc = main(["envelope", str(logs[0]), "--free", FREE, "--auto-structure", "--json"])
+    d = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    s = d["steps"][0]["structure"]
+    assert s["chosen"] == ["servo_tau_s"] and d["structure"] == s
+    est = s["element_estimates"]["servo_tau_s"]
+    assert abs(est["value"] - 0.02) < 3 * est["stderr"]
+    assert set(d["steps"][0]["estimates"]) == set(FREE.split(","))   # the element is not a flutter parameter
