@@ -93,3 +93,12 @@ def test_ffad_bending_mode_from_the_record(ffad_log):
     assert not m.modes["eta3"].found and "Nyquist" in m.modes["eta3"].note
     d = m.as_dict()
     assert d["modes"]["eta1"]["found"] is True and "PO-MOESP" in d["method"]
+
+
+def test_a_record_too_short_is_said_not_raised(ffad_log):
+    """A 0.6 s piece of the log has fewer Hankel columns than rows: every mode not found, the
+    reason in the note (no exception: the envelope goes on with its model-based values)."""
+    log, refs = ffad_log
+    m = me.modal_estimate(log.window(1.0, 1.6), refs)
+    assert not any(x.found for x in m.modes.values())
+    assert "too short" in m.modes["eta1"].note

@@ -200,6 +200,12 @@ def _match(roots: np.ndarray, refs: Mapping[str, complex], tol: float, w_max: fl
     return out
 
 
+def _none(references, why, confidence, inames=(), onames=(), n=0) -> ModalEstimate:
+    """Every mode not found, for the reason ``why`` (a record the method cannot use)."""
+    return ModalEstimate({g: ModeEstimate(g, None, None, note=why) for g in references}, tuple(inames),
+                         tuple(onames), int(n), float(confidence), notes=(why,))
+
+
 def log_signals(log, inputs: Sequence[str] | None = None, outputs: Sequence[str] | None = None):
     """``(U, Y, input names, output names, dt)`` of a FlightLog: the moving surface channels and
     the response channels of :data:`RESPONSES` present (internal units)."""
@@ -226,7 +232,10 @@ def modal_estimate(log, references: Mapping[str, complex], *, confidence: float 
     rad/s, used only to name the roots) from the FlightLog ``log`` (module doc).  ``start_s``:
     ignore the samples before it (default: from the first input motion, less one block-row
     span)."""
-    U, Y, inames, onames, dt = log_signals(log)
+    try:
+        U, Y, inames, onames, dt = log_signals(log)
+    except ValueError as exc:
+        return _none(references, str(exc), confidence)
     if start_s is None:
         moving = np.flatnonzero(np.any(np.abs(U - U[0]) > 0, axis=1))
         k0 = max(int(moving[0]) - block_rows, 0) if moving.size else 0
@@ -254,7 +263,10 @@ def modal_estimate(log, references: Mapping[str, complex], *, confidence: float 
 
     w_max = NYQUIST_FRACTION * math.pi / dt
     refs = {g: complex(r) for g, r in references.items() if r is not None and abs(complex(r).imag) < w_max}
-    matched = run([np.arange(N)], refs)
+    try:
+        matched = run([np.arange(N)], refs)
+    except (ValueError, np.linalg.LinAlgError) as exc:
+        return _none(references, f"no subspace model: {exc}", confidence, inames, onames, N)
     edges = np.linspace(0, N, blocks + 1).astype(int)
     reps = {g: [] for g in matched}
     for b in range(blocks):
