@@ -10,7 +10,8 @@ omega1`` (output error) with the structure choice over the six candidates (``ser
 
 * ``servo``: the truth has ``servo_tau_s = 0.02``; printed: the fraction of runs that chose
   exactly ``servo_tau_s``, and of those the fraction whose estimate is within 1.96 of its
-  Cramer-Rao standard errors of 0.02.
+  Cramer-Rao standard errors of 0.02 (the choice as ``--auto-structure`` makes it: it stops
+  when the verdict with the chosen elements is adequate).
 * ``true``: the truth has no element; the choice is run with ``always`` (candidates tried even
   when the adequacy verdict passes), so the figure is the false-choice rate of the test itself;
   also printed how often the adequacy gate would have started the choice at all (the false
@@ -18,6 +19,8 @@ omega1`` (output error) with the structure choice over the six candidates (``ser
 
 Final line ``false_choice_rate: X`` (the ``true`` runs that added any element; the design
 level is 1 % per round, Bonferroni over the candidates).
+
+Runs: 7 fits each (the first, six candidates), 10-60 s per fit on the shared 2-core machine.
 
 Usage: python bench/structure_choice.py [--runs 10] [--servo-runs 5] [--seed 0]
 """
@@ -32,7 +35,7 @@ from pathlib import Path
 FREE = ("C_Q1_alpha", "zeta1", "omega1")
 
 
-def one(truth: dict, seed: int, tmp: Path):
+def one(truth: dict, seed: int, tmp: Path, always: bool):
     from ffad_opt.flightlog import read_log
     from ffad_opt.identify.ffad_problem import identify_ffad_logs
     from ffad_opt.identify.structure_choice import candidates, choose_structure, ffad_adequacy
@@ -57,7 +60,7 @@ def one(truth: dict, seed: int, tmp: Path):
     verdict = ffad_adequacy(first, veh, {})
     cands = candidates(True, first.result.outputs, FREE, veh.timing)
     _, ch = choose_structure(fit, FREE, cands, first=first, adequacy_of=lambda r: ffad_adequacy(r, veh, {}),
-                             always=True)
+                             always=always)
     return verdict.adequate, ch
 
 
@@ -72,7 +75,7 @@ def main(argv=None) -> int:
         tmp = Path(d)
         right = covered = 0
         for i in range(args.servo_runs):
-            ok, ch = one({"servo_tau_s": 0.02}, 1000 * args.seed + i, tmp)
+            ok, ch = one({"servo_tau_s": 0.02}, 1000 * args.seed + i, tmp, False)
             hit = ch.chosen == ("servo_tau_s",)
             right += hit
             v, s = ch.estimates.get("servo_tau_s", (None, None))
@@ -84,7 +87,7 @@ def main(argv=None) -> int:
         false = gate = 0
         lr_max = []
         for i in range(args.runs):
-            ok, ch = one({}, 1000 * args.seed + 500 + i, tmp)
+            ok, ch = one({}, 1000 * args.seed + 500 + i, tmp, True)
             gate += not ok
             false += bool(ch.chosen)
             lr_max.append(max(c.lr for c in ch.tried if c.round == 1))
