@@ -27,13 +27,14 @@ Which root is which mode
     root nearest (relative distance in the complex plane) to the given reference root (the
     start vehicle's branch root at the log's condition) is taken, when within
     :data:`MATCH_TOLERANCE` of it; every estimated root is used once.  The values are the
-    record's.  A branch without a match (e.g. the torsion modes eta2/eta3, above the band of a
+    record's.  A branch without a match (e.g. a mode outside the excited band: above a
     0.2-8 Hz multisine) is reported as not found, not guessed; so is a mode above
     :data:`NYQUIST_FRACTION` of the Nyquist frequency (eta3 of the FFAD at 50 Hz).
 Uncertainty: delete-one-block jackknife
     The record is cut into :data:`BLOCKS` contiguous blocks; the estimate is repeated with each
     block left out (the rest as one or two contiguous segments, whose Hankel columns are
-    stacked), every replicate's roots are matched to the full-record ones, and the jackknife
+    stacked), every replicate's roots are matched to the full-record ones (within
+    :data:`REPLICATE_TOLERANCE`), and the jackknife
     standard error ``sqrt((M - 1) / M sum (theta_i - theta_bar)^2)`` of frequency and damping
     ratio gives the interval ``theta +- t_{M-1}(1 - (1 - p)/2) se`` (Student t, M - 1 degrees
     of freedom).  Its coverage is checked by the seeded Monte Carlo study
@@ -50,20 +51,23 @@ from typing import Mapping, Sequence
 import numpy as np
 from scipy import stats
 
-__all__ = ["NYQUIST_FRACTION", "ORDERS", "BLOCK_ROWS", "BLOCKS", "MATCH_TOLERANCE", "BRANCHES", "RESPONSES", "METHOD",
+__all__ = ["NYQUIST_FRACTION", "REPLICATE_TOLERANCE", "ORDERS", "BLOCK_ROWS", "BLOCKS", "MATCH_TOLERANCE", "BRANCHES", "RESPONSES", "METHOD",
            "ModeEstimate", "ModalEstimate", "subspace_roots", "modal_estimate", "log_signals"]
 
 #: state dimensions of the subspace models (short period, 1st bending, phugoid and spare roots);
 #: a mode's estimate is the median of its roots over these orders
 ORDERS = (8, 10, 12, 14)
 #: block rows of the Hankel matrices (past and future), samples
-BLOCK_ROWS = 15
+BLOCK_ROWS = 12
 #: blocks of the delete-one jackknife
 BLOCKS = 8
 #: largest |lambda - lambda_ref| / |lambda_ref| of a matched root
 MATCH_TOLERANCE = 0.2
 #: roots above this fraction of the Nyquist frequency are not used (aliasing, no resolution)
 NYQUIST_FRACTION = 0.8
+#: largest |lambda_i - lambda| / |lambda| of a jackknife replicate's root matched to the record's
+#: (wider than MATCH_TOLERANCE: a heavily damped root scatters more between replicates)
+REPLICATE_TOLERANCE = 0.4
 #: the flutter-relevant branches: the flutter branches and their coupling partners (classical margin)
 BRANCHES = ("eta1", "short-period", "eta2", "eta3")
 #: response channels used (those present in the log)
@@ -247,7 +251,7 @@ def modal_estimate(log, references: Mapping[str, complex], *, confidence: float 
     su[su == 0], sy[sy == 0] = 1.0, 1.0
     notes = []
 
-    def run(index_sets, refs):
+    def run(index_sets, refs, tol=tol):
         segs = []
         for idx in index_sets:
             if len(idx) > 2 * block_rows + 1:
@@ -272,7 +276,7 @@ def modal_estimate(log, references: Mapping[str, complex], *, confidence: float 
     for b in range(blocks):
         parts = [np.arange(0, edges[b]), np.arange(edges[b + 1], N)]
         try:
-            mm = run([p for p in parts if len(p)], {g: matched[g] for g in matched})
+            mm = run([p for p in parts if len(p)], {g: matched[g] for g in matched}, REPLICATE_TOLERANCE)
         except (ValueError, np.linalg.LinAlgError):
             continue
         for g in matched:

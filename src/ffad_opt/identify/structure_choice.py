@@ -138,7 +138,16 @@ class StructureChoice:
                 "tried": [c.as_dict() for c in self.tried], "chosen": list(self.chosen),
                 "element_estimates": {k: {"value": v, "stderr": s} for k, (v, s) in self.estimates.items()},
                 "adequate_before": self.adequate_before, "adequate_after": self.adequate_after,
-                "stopped": self.stopped}
+                "stopped": self.stopped, "note": self.note}
+
+    @property
+    def note(self) -> str:
+        """Why an LR can be negative (the freed range of an element does not contain none)."""
+        neg = sorted({c.name for c in self.tried if c.lr < 0 and not c.error})
+        if not neg:
+            return ""
+        return (f"LR < 0 for {', '.join(neg)}: a freed element's range (a factor 2 either side of its start) does "
+                "not contain none, and the data reject it anywhere in that range (the test is conservative)")
 
     def lines(self) -> list[str]:
         """The text report (one line per candidate, then the choice)."""
@@ -157,6 +166,8 @@ class StructureChoice:
         ch = ", ".join(f"{k} = {v:.4g} +- {s:.2g} {unit_of(k)}" for k, (v, s) in self.estimates.items()
                        if k in self.chosen)
         out.append(f"  chosen: {ch or 'none (no element is supported by the data)'}; {self.stopped}")
+        if self.note:
+            out.append(f"  note: {self.note}")
         return out
 
 
