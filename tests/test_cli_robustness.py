@@ -60,6 +60,8 @@ WRITERS = {
     "identify --plot": ("iplots/identify_fit.png", make_log,
                         lambda t, i, o: ["identify", str(i), "--plot", str(o.parent)]),
     "identify --residuals-out": ("res.csv", make_log, lambda t, i, o: ["identify", str(i), "--residuals-out", str(o)]),
+    "frf --plot-dir": ("frplots/frf_q_delta3.png", make_log,
+                       lambda t, i, o: ["frf", str(i), "--outputs", "q", "--plot-dir", str(o.parent)]),
     "flutter-boundary --csv": ("out.csv", make_vehicle,
                                lambda t, i, o: ["flutter-boundary", "--vehicle", str(i), "--altitudes-ft", "3000",
                                                 "--speed-range-kt", "40:60", "--csv", str(o)]),
@@ -468,7 +470,8 @@ def test_optimal_trim_honours_fix(capsys):
 ])
 def test_huge_airspeed_one_line(tmp_path, capsys, argv):
     """1e300 ft/s (given, or in every row of a log) is refused as at/above the speed of sound
-    (the model is incompressible) -- it used to overflow V**2 with a traceback."""
+    (the model is incompressible) -- it used to overflow V**2 with a traceback.  In a log the
+    value is refused earlier, as outside the physical range of its channel (naming the column)."""
     lines = LOG.read_text().splitlines()
     head = next(i for i, ln in enumerate(lines) if ln.startswith("time_s"))
     k = lines[head].split(",").index("airspeed_fps")
@@ -478,7 +481,11 @@ def test_huge_airspeed_one_line(tmp_path, capsys, argv):
     (tmp_path / "big.csv").write_text("\n".join(lines[:head + 1] + [",".join(r) for r in rows]) + "\n")
     code, out, err = run(capsys, [a.replace("{tmp}", str(tmp_path)) for a in argv])
     assert code == 2
-    assert "speed of sound" in one_line(err)
+    line = one_line(err)
+    if argv[1].endswith("big.csv"):
+        assert "implausible value 1e+300 in airspeed_fps at sample 1" in line
+    else:
+        assert "speed of sound" in line
     assert not (tmp_path / "x.csv").exists()
 
 

@@ -21,7 +21,9 @@ COMMANDS = (
     "simulate",
     "identify",
     "envelope",
+    "design_input",
     "convert",
+    "frf",
     "reproduce",
 )
 

@@ -138,6 +138,9 @@ class EnvelopeResult:
     units: dict = field(default_factory=dict)
     notes: list = field(default_factory=list)
     elapsed_s: float = 0.0
+    #: the joint identification of all the logs (``identify_ffad_logs``'s result; not in as_dict):
+    #: what ``envelope --design-next`` designs the next test point from
+    final: object = field(default=None, repr=False, compare=False)
     #: ``--auto-structure``: the timing elements chosen after the last log (None: not asked)
     structure: object = None
     #: ``--modal-estimates`` / ``--classical-from``: what the classical extrapolations use (None: not asked)
@@ -513,7 +516,8 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
                      f"extrapolations from the {'record' if classical_from == 'record' else 'identified models'}")
     return EnvelopeResult(vehicle.name, free, float(altitude_ft), float(confidence), covariance, tests, steps,
                           default, truth_pts, {k: units.get(k, "-") for k in free}, notes, time.perf_counter() - t0,
-                          choices[-1], classical_from if modal_estimates else None)
+                          final=ident, structure=choices[-1],
+                          classical_from=classical_from if modal_estimates else None)
 
 
 def _auto_structure(logs, labels, paths, vehicle, free, opts, sims, tick, converged):

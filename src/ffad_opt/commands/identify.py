@@ -14,6 +14,15 @@ or one segment per file).  ``--method`` selects the estimation method
 (:mod:`ffad_opt.identify.methods`); every result has Cramer-Rao and colour-corrected
 standard errors and residual diagnostics (:mod:`ffad_opt.identify.diagnostics`);
 ``--residuals-out`` writes time, measured, model and residual per output as CSV.
+
+With a problem file of model ``"vehicle-linear"`` (``problems/geri/*.toml``) the record is fitted
+by the linear model of a family vehicle with its timing elements
+(:mod:`ffad_opt.identify.vehicle_linear`), and the report adds R^2 and Theil's U of the
+simulated output per channel.
+
+Size: ~650 lines, one concept (the identify command): its arguments, the three data paths (FFAD
+logs, problem-file records, vehicle-linear records) and their reports share the option checks and the writer; the
+estimation is in :mod:`ffad_opt.identify`, the report text in :mod:`ffad_opt.identify.report`.
 """
 from __future__ import annotations
 
@@ -235,17 +244,30 @@ class _NativeStdoutToStderr:
         return False
 
 
+def _vehicle_family(spec) -> bool:
+    """True when the model is identified by the vehicle pipeline: no problem file, or a model
+    name registered as a ``pipeline = "vehicle"`` plug-in (``ffad``, ffad_opt.identify.model_registry)."""
+    if spec is None:
+        return True
+    if spec.model_definition is not None:
+        return False
+    from ffad_opt.identify.model_registry import pipeline_of
+
+    return pipeline_of(spec.model) == "vehicle"
+
+
 def run(args) -> int:
     import sys
 
     _check_args(args)
     spec = _load_spec(args)
     args.log = args.logs[0] if len(args.logs) == 1 else (", ".join(args.logs) or None)
-    if spec is None or spec.model == "ffad":   # problem-file records: problem_segments.load_segments
+    vehicle_family = _vehicle_family(spec)
+    if vehicle_family:   # problem-file records: problem_segments.load_segments
         _check_distinct_logs(args.logs)
     writes = _outputs(args, spec)
     with _NativeStdoutToStderr(bool(args.json)):
-        if spec is None or spec.model == "ffad":
+        if vehicle_family:
             if args.start not in (None, "given"):
                 from ffad_opt.errors import InputError
 
@@ -455,7 +477,7 @@ def _refuse_other_record(path):
 
     p = Path(path)
     if p.suffix.lower() == ".asc":
-        from ffad_opt.identify.hfb320 import read_asc
+        from ffad_opt.identify.records import read_asc
 
         try:
             rec = read_asc(p)
@@ -535,10 +557,76 @@ def _run_ffad(args, spec):
 # ------------------------------------------------------------------------------------------
 # other models (HFB-320, ...): the problem file's own data layout
 # ------------------------------------------------------------------------------------------
+def _run_vehicle_linear(args, spec):
+    """A problem file of model ``vehicle-linear`` (:mod:`ffad_opt.identify.vehicle_linear`): the
+    linear model of a vehicle of the family, with its timing elements, from a record such as Geri's."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from ffad_opt import timing as T
+    from ffad_opt.errors import InputError
+    from ffad_opt.eom import layout_of
+    from ffad_opt.identify.problem_options import apply_overrides
+    from ffad_opt.identify.vehicle_linear import identify_linear, output_units, parse_reference
+    from ffad_opt.vehicle import load_vehicle
+
+    for opt in _FFAD_ONLY + ("multistart",):
+        if getattr(args, opt, None) not in (None, False, 0):
+            raise InputError(f"--{opt.replace('_', '-')} does not apply to problem model 'vehicle-linear'")
+    if args.start not in (None, "given"):
+        raise InputError(f"--start {args.start}: problem model 'vehicle-linear' starts from its given values")
+    ref = parse_reference(spec.reference, str(spec.path))
+    vehicle = load_vehicle(ref.vehicle)
+    lay = layout_of(vehicle)
+    tnames = T.timing_names(vehicle.surfaces)
+    defaults = {**dict(vehicle.params), **{n: float(vehicle.timing.get(n, 0.0)) for n in tnames}}
+    stub = SimpleNamespace(params=tuple(lay.parameter_names) + tuple(tnames), defaults=defaults,
+                           states=tuple(lay.state_names))
+    method, optimizer = _method(args)
+    outputs = _names(args.outputs, "--outputs")
+    spec = apply_overrides(spec, stub, args.logs[0] if len(args.logs) == 1 else None,
+                           free=_names(args.free, "--free"), output_bias=_names(args.bias, "--bias"),
+                           estimate_x0=_names(args.estimate_x0, "--estimate-x0"), max_iter=args.max_iter,
+                           tol=args.tol, method=method, optimizer=optimizer)
+    if len(args.logs) > 1:
+        raise InputError("problem model 'vehicle-linear' fits one record; give one DATA file")
+    if outputs is not None:
+        from ffad_opt.identify.ffad import check_names
+
+        check_names(outputs, tuple(spec.data.outputs), "output")
+        spec = dataclasses.replace(spec, outputs=tuple(outputs),
+                                   weights={k: v for k, v in spec.weights.items() if k in outputs},
+                                   output_bias=tuple(b for b in spec.output_bias if b in outputs))
+    li = identify_linear(spec, vehicle)
+    res, t = li.result, li.t
+    source = args.log or str(spec.data_path())
+    info = {"model": spec.model, "log": source, "problem": str(spec.path), "vehicle": vehicle.name,
+            "samples": int(len(t)), "sample_rate_hz": float(1.0 / (t[1] - t[0])),
+            "duration_s": float(len(t) - 1) * float(t[1] - t[0]),
+            "reference_altitude_ft": ref.altitude_ft, "reference_airspeed_fps": ref.airspeed_fps,
+            "surface_columns": ref.surface_columns, "build_s": li.build_s, "identify_s": li.identify_s}
+    from ffad_opt.vehicle_record import vehicle_record
+
+    import math
+
+    fixed = {n: v for n, v in spec.fixed.items()
+             if n in vehicle.params and not math.isnan(v) and v != vehicle.params[n]}
+    info["vehicle_record"] = vehicle_record(vehicle, ref.vehicle, [(f"problem {spec.path}", fixed)] if fixed else [])
+    from ffad_opt.identify.ffad_problem import parameter_units
+
+    punits = {**parameter_units(vehicle), **{n: T.unit_of(n) for n in tnames},
+              **{p.name: p.unit for p in spec.parameters if p.unit}}
+    return dict(result=res, ms=None, t=t, info=info, notes=list(li.notes), units=output_units(vehicle),
+                param_units=punits, fit=li.fit,
+                title=f"{vehicle.name} linear model from {args.log or spec.data_path().name}")
+
+
 def _run_generic(args, spec):
     from ffad_opt.errors import InputError
     from ffad_opt.identify.problem_options import apply_overrides, build_problem_model, identify_problem
 
+    if spec.model == "vehicle-linear":
+        return _run_vehicle_linear(args, spec)
     for opt in _FFAD_ONLY:
         if getattr(args, opt, None) not in (None, False):
             raise InputError(f"--{opt.replace('_', '-')} applies to FFAD logs only "
@@ -561,10 +649,12 @@ def _run_generic(args, spec):
         info["segments"] = [{"name": nm, "samples": int(n)} for nm, n in zip(res.segment_names, res.lengths)]
     # the problem file's [outputs] units (optional), shown as they are (no conversion)
     out_units = dict(getattr(spec, "output_units", {}))
+    defn = spec.model_definition   # a model as data: its parameter units where the problem file has none
     units = {o: (1.0, u, u) for o, u in out_units.items()}
-    # parameter units from the problem file ([parameters] name = {unit = ...}); an initial state
-    # or output bias has the unit of the output of the same name
-    param_units = {p.name: p.unit for p in spec.parameters if p.unit}
+    # parameter units from the problem file ([parameters] name = {unit = ...}), else the model's;
+    # an initial state or output bias has the unit of the output of the same name
+    param_units = {p.name: p.unit or (defn.unit_of(p.name) if defn is not None else "") for p in spec.parameters}
+    param_units = {k: u for k, u in param_units.items() if u}
     param_units.update({f"x0_{o}": u for o, u in out_units.items()})
     param_units.update({f"bias_{o}": u for o, u in out_units.items()})
     return dict(result=res, ms=ms, t=t, info=info, notes=[], units=units, param_units=param_units,
