@@ -178,3 +178,24 @@ def test_envelope_auto_structure_says_what_it_chose(logs, capsys):
     est = s["element_estimates"]["servo_tau_s"]
     assert abs(est["value"] - 0.02) < 3 * est["stderr"]
     assert set(d["steps"][0]["estimates"]) == set(FREE.split(","))   # the element is not a flutter parameter
+
+
+def test_a_negative_likelihood_ratio_is_explained():
+    """An element whose fit is worse than none (its freed range excludes none) is not added and
+    the note says why."""
+    rng = np.random.default_rng(2)
+    E0 = rng.normal(size=(300, 2))
+
+    def fit(free):
+        E = E0 * (1.2 if "a" in free else 1.0)
+        return _Ident(_Res(E, {k: _P(0.01, 0.001) for k in free}))
+
+    _, ch = sc.choose_structure(fit, ("x",), ("a",), adequacy_of=lambda r: _Verdict(False))
+    assert ch.chosen == () and ch.tried[0].lr == pytest.approx(-300 * 2 * math.log(1.44), rel=1e-9)
+    assert "does not contain none" in ch.as_dict()["note"] and any("note:" in ln for ln in ch.lines())
+
+
+def test_envelope_auto_structure_with_design_next_is_refused(logs, capsys):
+    rc = main(["envelope", str(logs[0]), "--free", FREE, "--auto-structure", "--design-next"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 2 and len(err) == 1 and "--design-next cannot be combined with --auto-structure" in err[0], err

@@ -67,6 +67,9 @@ def run(args) -> int:
     free = parse_names(args.free, "--free")
     design_opts = [o for o in ("next_airspeed_kt", "next_duration_s", "surfaces", "max_accel_g", "design_out")
                    if getattr(args, o) is not None]
+    if args.design_next and args.auto_structure:
+        raise InputError("--design-next cannot be combined with --auto-structure (the design's model has no timing "
+                         "elements); free the chosen elements by name with --free instead")
     if design_opts and not args.design_next:
         raise InputError(f"--{design_opts[0].replace('_', '-')} applies to --design-next only")
     if args.max_iter < 1:
