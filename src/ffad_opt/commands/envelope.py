@@ -69,7 +69,7 @@ def run(args) -> int:
                    if getattr(args, o) is not None]
     if args.design_next and args.auto_structure:
         raise InputError("--design-next cannot be combined with --auto-structure (the design's model has no timing "
-                         "elements); free the chosen elements by name with --free instead")
+                         "elements)")
     if design_opts and not args.design_next:
         raise InputError(f"--{design_opts[0].replace('_', '-')} applies to --design-next only")
     if args.max_iter < 1:
