@@ -23,6 +23,15 @@ logs in flight order:
 Branches are named by genesis mode: ``eta1`` is body-freedom flutter (BFF, 1st bending with
 the short period), ``eta2`` the 1st-torsion flutter (BT).  Speeds in KTAS (and KEAS), ft/s;
 frequencies rad/s; dynamic pressure psf.  The table and the plot are :mod:`ffad_opt.envelope_report`.
+
+Options beyond the default view (absent: the output is the earlier versions'): ``auto_structure``
+(timing elements chosen per step, :func:`ffad_opt.identify.structure_choice.choose_by_step`),
+``modal_estimates`` / ``classical_from="record"`` (the record's model-free modal estimates,
+:mod:`ffad_opt.modal_estimation`, beside the model's and as the classical extrapolations' input).
+
+Size: over 500 lines because the test point, step and result types carry the JSON of those
+options beside the default fields, and the step loop that fills them is one function; the
+methods themselves live in their own modules.
 """
 from __future__ import annotations
 
@@ -447,7 +456,9 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
 
     joint, chosen_at, choices = {}, [()] * n, [None] * n
     if auto_structure:
-        joint, chosen_at, choices = _auto_structure(logs, labels, paths, vehicle, free, opts, sims, tick, converged)
+        from ffad_opt.identify.structure_choice import choose_by_step
+
+        joint, chosen_at, choices = choose_by_step(logs, labels, paths, vehicle, free, opts, sims, tick, converged)
     single = []
     for i, (lab, lg) in enumerate(zip(labels, logs)):
         if auto_structure and i == 0:
@@ -518,37 +529,6 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
                           default, truth_pts, {k: units.get(k, "-") for k in free}, notes, time.perf_counter() - t0,
                           final=ident, structure=choices[-1],
                           classical_from=classical_from if modal_estimates else None)
-
-
-def _auto_structure(logs, labels, paths, vehicle, free, opts, sims, tick, converged):
-    """Per step k the joint fit of logs 1..k with the timing elements chosen so far, and, when
-    its verdict is inadequate, the structure choice over the remaining elements
-    (:func:`~ffad_opt.identify.structure_choice.choose_structure`): ``({k: fit}, [elements
-    chosen at step k], [StructureChoice of step k])``."""
-    from ffad_opt.flightlog import surface_columns
-    from ffad_opt.identify.ffad_problem import identify_ffad_logs
-    from ffad_opt.identify.structure_choice import candidates, choose_structure, ffad_adequacy, sidecar_noise
-
-    commands = all(surface_columns(lg) == "commands" for lg in logs)
-    joint, chosen_at, choices = {}, [], []
-    chosen: tuple = ()
-    for k in range(1, len(logs) + 1):
-        noise = sidecar_noise(paths[:k])
-
-        def fit(fr, k=k):
-            return identify_ffad_logs(logs[:k], vehicle, free=fr, simulators=sims, **opts)
-
-        first = fit(free + chosen)
-        tick()
-        cands = candidates(commands, first.result.outputs, free + chosen, getattr(vehicle, "timing", {}))
-        ident, ch = choose_structure(fit, free + chosen, cands, first=first,
-                                     adequacy_of=lambda r: ffad_adequacy(r, vehicle, noise))
-        converged(ident.result, f"logs 1..{k}" if k > 1 else f"log {labels[0]} alone")
-        chosen = chosen + ch.chosen
-        joint[k] = ident
-        chosen_at.append(chosen)
-        choices.append(ch)
-    return joint, chosen_at, choices
 
 
 def identification_method(paths) -> str:

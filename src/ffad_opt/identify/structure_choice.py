@@ -45,7 +45,7 @@ import numpy as np
 from scipy import stats
 
 __all__ = ["LEVEL", "MAX_ROUNDS", "CRITERION", "Candidate", "StructureChoice", "candidates",
-           "neg2_log_likelihood", "choose_structure", "ffad_adequacy", "sidecar_noise"]
+           "neg2_log_likelihood", "choose_structure", "ffad_adequacy", "sidecar_noise", "choose_by_step"]
 
 #: family significance level of one round of the likelihood-ratio test (Bonferroni over its candidates)
 LEVEL = 0.01
@@ -293,3 +293,36 @@ def ffad_adequacy(ident, vehicle, noise: Mapping[str, float] | None = None):
     names = ident.problem.model.inputs
     surf = [j for j, nm in enumerate(names) if nm.startswith("delta")]
     return adequacy(ident.result, U[:, surf], [names[j] for j in surf], noise or {}, reference=vehicle.params)
+
+
+def choose_by_step(logs, labels, paths, vehicle, free, opts, sims, tick, converged):
+    """``envelope --auto-structure``: per step k the joint fit of the FlightLogs 1..k (``labels``
+    their names, ``paths`` their files for the sidecars' stated noise) with the timing elements
+    chosen so far, and, when its verdict is inadequate, :func:`choose_structure` over the
+    remaining elements; ``opts`` and ``sims`` go to
+    :func:`~ffad_opt.identify.ffad_problem.identify_ffad_logs`, ``tick()`` is called per step,
+    ``converged(result, what)`` checks each step's final fit.  Returns ``({k: fit}, [elements
+    chosen by step k], [StructureChoice of step k])``."""
+    from ffad_opt.flightlog import surface_columns
+    from .ffad_problem import identify_ffad_logs
+
+    commands = all(surface_columns(lg) == "commands" for lg in logs)
+    joint, chosen_at, choices = {}, [], []
+    chosen: tuple = ()
+    for k in range(1, len(logs) + 1):
+        noise = sidecar_noise(paths[:k])
+
+        def fit(fr, k=k):
+            return identify_ffad_logs(logs[:k], vehicle, free=fr, simulators=sims, **opts)
+
+        first = fit(free + chosen)
+        tick()
+        cands = candidates(commands, first.result.outputs, free + chosen, getattr(vehicle, "timing", {}))
+        ident, ch = choose_structure(fit, free + chosen, cands, first=first,
+                                     adequacy_of=lambda r: ffad_adequacy(r, vehicle, noise))
+        converged(ident.result, f"logs 1..{k}" if k > 1 else f"log {labels[0]} alone")
+        chosen = chosen + ch.chosen
+        joint[k] = ident
+        chosen_at.append(chosen)
+        choices.append(ch)
+    return joint, chosen_at, choices
