@@ -38,7 +38,8 @@ FREE = ("C_Q1_alpha", "zeta1", "omega1")
 def one(truth: dict, seed: int, tmp: Path, always: bool):
     from ffad_opt.flightlog import read_log
     from ffad_opt.identify.ffad_problem import identify_ffad_logs
-    from ffad_opt.identify.structure_choice import candidates, choose_structure, ffad_adequacy
+    from ffad_opt.identify.adequacy import ffad_adequacy
+    from ffad_opt.identify.structure_choice import candidates, choose_structure
     from ffad_opt.simulate import simulate
     from ffad_opt.vehicle import load_vehicle
 
@@ -57,9 +58,9 @@ def one(truth: dict, seed: int, tmp: Path, always: bool):
         return identify_ffad_logs([lg], veh, free=free, simulators=sims)
 
     first = fit(FREE)
-    verdict = ffad_adequacy(first, veh, {})
+    verdict = ffad_adequacy(first, {}, reference=veh.params)
     cands = candidates(True, first.result.outputs, FREE, veh.timing)
-    _, ch = choose_structure(fit, FREE, cands, first=first, adequacy_of=lambda r: ffad_adequacy(r, veh, {}),
+    _, ch = choose_structure(fit, FREE, cands, first=first, adequacy_of=lambda r: ffad_adequacy(r, {}, reference=veh.params),
                              always=always)
     return verdict.adequate, ch
 

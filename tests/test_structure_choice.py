@@ -143,6 +143,7 @@ def test_identify_auto_structure_adds_nothing_to_the_true_model(logs, capsys):
     text = capsys.readouterr().out
     assert rc == 0 and "structure choice" in text and "nothing tried: the model is adequate" in text
     from ffad_opt.flightlog import read_log
+    from ffad_opt.identify.adequacy import ffad_adequacy
     from ffad_opt.identify.ffad_problem import identify_ffad_logs
     from ffad_opt.vehicle import load_vehicle
 
@@ -151,7 +152,7 @@ def test_identify_auto_structure_adds_nothing_to_the_true_model(logs, capsys):
     sims: dict = {}
     fit = lambda fr: identify_ffad_logs([lg], veh, free=fr, simulators=sims)   # noqa: E731
     _, ch = sc.choose_structure(fit, tuple(FREE.split(",")), sc.candidates(True, ("alpha", "q", "accel_cb_fwd")),
-                                always=True, adequacy_of=lambda r: sc.ffad_adequacy(r, veh))
+                                always=True, adequacy_of=lambda r: ffad_adequacy(r, {}, reference=veh.params))
     assert ch.chosen == () and all(c.lr < c.threshold for c in ch.tried)
 
 

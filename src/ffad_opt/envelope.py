@@ -119,13 +119,21 @@ class StepPrediction:
     classical: dict                  # genesis -> {name: Extrapolation}
     test_points: list = field(default_factory=list)
     identify_s: float = 0.0
+    #: the adequacy verdict of the joint identification (``{adequate, tests}``,
+    #: :mod:`ffad_opt.identify.adequacy`); also on every point of ``points``
+    adequacy: dict | None = None
     #: ``--auto-structure``: the :class:`~ffad_opt.identify.structure_choice.StructureChoice` of this step
     structure: object = None
+
+    @property
+    def adequate(self) -> bool | None:
+        return None if self.adequacy is None else self.adequacy.get("adequate")
 
     def as_dict(self) -> dict:
         cl = {g: {n: e.as_dict() for n, e in c.items()} for g, c in self.classical.items()}
         d = {"k": self.k, "logs": list(self.logs), "estimates": dict(self.estimates),
-             "stderr": dict(self.stderr), "converged": self.converged, "prediction": self.points,
+             "stderr": dict(self.stderr), "converged": self.converged, "adequacy": self.adequacy,
+             "prediction": self.points,
              "classical": cl.get("eta1", {}), "classical_bt": cl.get("eta2", {}),
              "test_points": [t.as_dict() for t in self.test_points], "identify_s": self.identify_s}
         if self.structure is not None:
@@ -150,6 +158,8 @@ class EnvelopeResult:
     #: the joint identification of all the logs (``identify_ffad_logs``'s result; not in as_dict):
     #: what ``envelope --design-next`` designs the next test point from
     final: object = field(default=None, repr=False, compare=False)
+    #: considered parameters (prior, not estimated): name -> {prior_sd, unit, source}
+    considered: dict = field(default_factory=dict)
     #: ``--auto-structure``: the timing elements chosen after the last log (None: not asked)
     structure: object = None
     #: ``--modal-estimates`` / ``--classical-from``: what the classical extrapolations use (None: not asked)
@@ -167,7 +177,10 @@ class EnvelopeResult:
         return {"vehicle": self.vehicle, "free": list(self.free),
                 "free_units": {n: self.units.get(n, "-") for n in self.free}, "altitude_ft": self.altitude_ft,
                 "confidence": self.confidence, "covariance": self.covariance,
-                "interval_method": "delta method, exact implicit-function sensitivities of the boundary",
+                "interval_method": "delta method, exact implicit-function sensitivities of the boundary"
+                + ("; plus the considered parameters (Schmidt consider covariance of the estimates and their direct "
+                   "effect)" if self.considered else ""),
+                "considered": dict(self.considered),
                 "branches": {g: BRANCHES[g] for g in self.default} or dict(BRANCHES),
                 "test_points": [t.as_dict() for t in self.test_points],
                 "steps": [s.as_dict() for s in self.steps], "default_model": self.default,
@@ -192,6 +205,7 @@ class EnvelopeResult:
             if p is not None:
                 lo, hi = p["speed_ktas_interval"]
                 e["model_interval_covers_truth"] = bool(lo <= t["speed_ktas"] <= hi)
+                e["model_adequate"] = s.adequate
             for n, x in c.items():
                 e[f"{n}_kt"] = self._err(x.speed_ktas)
             out.append(e)
@@ -326,7 +340,7 @@ def _modal(log, vehicle, V, h, confidence):
 
 
 def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 120.0), confidence: float = 0.95,
-                    kind: str = "corrected", notes: list | None = None):
+                    kind: str = "corrected", notes: list | None = None, consider=None):
     """Flutter points of the identified vehicle (``vehicle`` with the first ``len(free)``
     estimates of ``result``, an identification result) at ``altitude_ft`` with delta-method
     intervals from its ``kind`` covariance (``corrected`` / ``cramer-rao``; nuisance quantities
@@ -334,28 +348,33 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
     (:func:`~ffad_opt.flutter.uncertainty.interval_checks`) gets ``interval_warnings`` in its point
     dict; those warnings and the branches already unstable at the lower range limit are appended to
     ``notes`` when given."""
-    from ffad_opt.flutter.uncertainty import IdentifiedParameters, uncertain_boundary
+    from ffad_opt.flutter.consider import consider_point
+    from ffad_opt.flutter.uncertainty import IdentifiedParameters, normal_quantile, uncertain_boundary
 
+    # the vehicle parameters among the free ones (a freed timing element is not a flutter parameter)
+    ix = [i for i, n in enumerate(free) if n in vehicle.params]
+    free = tuple(free[i] for i in ix)
     nf = len(free)
-    est = np.asarray(result.values[:nf], float)
+    est = np.asarray(result.values, float)[ix]
     C = result.covariance_corrected if kind == "corrected" else result.covariance
     if C is None:
         raise InputError(f"the identification has no {kind} covariance")
-    C = np.asarray(C, float)[:nf, :nf]
+    C = np.asarray(C, float)[np.ix_(ix, ix)]
     if not np.all(np.isfinite(C)):
         raise InputError("the identification covariance is not finite (a free parameter is not identifiable "
                          "from these logs)")
     ident = IdentifiedParameters(path="(envelope)", vehicle=vehicle.name, names=tuple(free), estimates=est,
                                  covariance=0.5 * (C + C.T), kind="corrected" if kind == "corrected" else "cramer_rao",
-                                 nuisance=tuple(result.names[nf:]))
+                                 nuisance=tuple(n for n in result.names if n not in free))
     veh = vehicle.with_params(dict(zip(free, map(float, est))), note="identified (envelope)")
     solver, res = _boundary(veh, altitude_ft, speed_range_kt)
     ub = uncertain_boundary(solver, res, ident, confidence)
     # the other covariance's standard error of the same points (same sensitivities), for comparison
     other = result.covariance if kind == "corrected" else result.covariance_corrected
-    other = None if other is None else np.asarray(other, float)[:nf, :nf]
+    other = None if other is None else np.asarray(other, float)[np.ix_(ix, ix)]
     okey = "speed_ktas_stderr_" + ("cramer_rao" if kind == "corrected" else "corrected")
     out = {}
+    bsc = None
     for p, iv in zip(res.points, ub.intervals):
         if p.genesis_mode in BRANCHES and p.genesis_mode not in out:
             d = _point_dict(p)
@@ -366,9 +385,17 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
             if other is not None and np.all(np.isfinite(other)):
                 g = np.array([iv.speed_ktas_sensitivity[n] for n in free])
                 d[okey] = float(np.sqrt(max(float(g @ other @ g), 0.0)))
+            d["frequency_radps_sensitivity"] = iv.frequency_radps_sensitivity
             if iv.warnings:
                 d["interval_warnings"] = list(iv.warnings)
             out[p.genesis_mode] = d
+            if consider is not None:
+                if bsc is None:
+                    from ffad_opt.flutter.sensitivity import BoundarySensitivity
+
+                    bsc = BoundarySensitivity(solver.fm, consider.names)
+                consider_point(d, iv.speed_ktas_sensitivity, bsc.all([p])[0], consider,
+                               normal_quantile(confidence), float(altitude_ft))
     if notes is not None:
         notes += [w for w in ub.warnings() if w not in notes] + [r.describe() for r in res.range_limits]
     return out, dict(zip(free, map(float, np.sqrt(np.clip(np.diag(C), 0, None)))))
@@ -378,8 +405,8 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
              speed_range_kt=(30.0, 120.0), confidence: float = 0.95, covariance: str = "corrected",
              jit: str = "auto", progress=None, names: Sequence[str] | None = None,
              identify_options: dict | None = None, truth=None, accept_unconverged: bool = False,
-             auto_structure: bool = False, modal_estimates: bool = False,
-             classical_from: str = "model") -> EnvelopeResult:
+             stated_noise: dict | None = None, consider: bool = True, auto_structure: bool = False,
+             modal_estimates: bool = False, classical_from: str = "model") -> EnvelopeResult:
     """Predictions from the first k of ``logs`` (paths or FlightLogs, flight order), k = 1..n.
 
     ``free``: vehicle parameters estimated (any Table 5 coefficient, modal frequency or
@@ -392,6 +419,10 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     ``truth``: the truth vehicle of simulated logs (default: from the logs' JSON sidecars).
     An identification that does not converge is an :class:`InputError` (its estimates are the last
     iterate) unless ``accept_unconverged``; then it is predicted from and noted in ``notes``.
+    Every step carries the adequacy verdict of its joint identification
+    (:func:`~ffad_opt.identify.adequacy.ffad_adequacy`; ``stated_noise``: sensor-noise standard
+    deviations per output in internal units for its rms test, default from the logs' JSON
+    sidecars), on the step and on each of its points, and an inadequate step is noted.
     ``auto_structure``: at each step k the joint fit of logs 1..k (with the elements chosen so
     far) is checked for adequacy and, when it fails, the timing elements are tried and kept by
     the likelihood-ratio test (:mod:`ffad_opt.identify.structure_choice`); log k's own fit (its
@@ -405,6 +436,8 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     from ffad_opt.flightlog import FlightLog, read_log
     from ffad_opt.flutter.inputs import parse_speed_range
     from ffad_opt.flutter.uncertainty import normal_quantile
+    from ffad_opt.identify.adequacy import ffad_adequacy, sidecar_noise
+    from ffad_opt.identify.consider import consider_sensitivity, considered_names
     from ffad_opt.identify.ffad_problem import UNCOMMON_NOTE, identify_ffad_logs, parameter_units
 
     t0 = time.perf_counter()
@@ -423,6 +456,7 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     paths = [lg.source for lg in logs]
     labels = [str(p.name if p is not None else f"log{i + 1}") for i, p in enumerate(paths)] if names is None \
         else [str(n) for n in names]
+    noise = dict(stated_noise) if stated_noise is not None else sidecar_noise(paths)
     opts = dict(identify_options or {})
     opts.setdefault("jit", jit)
     if opts.get("method") in (None, "auto"):   # filter error for turbulent logs (sidecars)
@@ -431,6 +465,7 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     free = tuple(free)
     if not free:
         raise InputError("no free parameters (--free)")
+    considered = considered_names(vehicle, free) if consider else ()
     n = len(logs)
     total = 2 * n - 1
     done = 0
@@ -480,7 +515,7 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     atmosphere.check_altitude(float(altitude_ft))
     tests = []
     for i, (lab, s, (V, h)) in enumerate(zip(labels, single, conds)):
-        est = dict(zip(free, map(float, s.result.values[:len(free)])))
+        est = {n: float(v) for n, v in zip(free, s.result.values[:len(free)]) if n in vehicle.params}
         tests.append(_test_point(lab, vehicle.with_params(est, note="identified (one log)"), V, h))
         if modal_estimates:
             tests[-1] = replace(tests[-1], modal=_modal(logs[i], vehicle, V, h, confidence))
@@ -498,12 +533,21 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
         if k == n:
             notes.extend(nt for nt in ident.notes if nt.startswith(UNCOMMON_NOTE))
         step_notes: list = []
+        cs = None
+        if consider and considered:
+            cs = consider_sensitivity(ident, logs[:k], vehicle, free + chosen_at[k - 1], considered, opts, sims)
         pts, sd = predict_flutter(vehicle, free, r, float(altitude_ft), speed_range_kt, confidence, covariance,
-                                  notes=step_notes)
+                                  notes=step_notes, consider=cs)
         notes += [f"k = {k}: {w}" for w in step_notes]
+        verdict = ffad_adequacy(ident, noise, vehicle.params)
+        vd = verdict.as_dict()
+        for p in pts.values():
+            p["adequacy"] = vd
+        if not verdict.adequate:
+            notes.append(f"k = {k}: warning: {verdict.warning()}")
         steps.append(StepPrediction(k, labels[:k], dict(zip(free, map(float, r.values[:len(free)]))), sd,
                                     bool(r.converged), pts, _classical(tests[:k], float(altitude_ft), classical_from),
-                                    tests[:k], time.perf_counter() - t1, choices[k - 1]))
+                                    tests[:k], time.perf_counter() - t1, vd, structure=choices[k - 1]))
     _, dres = _boundary(vehicle, float(altitude_ft), speed_range_kt)
     notes += [f"default model: {r.describe()}" for r in dres.range_limits]
     default = {}
@@ -527,8 +571,10 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
                      f"extrapolations from the {'record' if classical_from == 'record' else 'identified models'}")
     return EnvelopeResult(vehicle.name, free, float(altitude_ft), float(confidence), covariance, tests, steps,
                           default, truth_pts, {k: units.get(k, "-") for k in free}, notes, time.perf_counter() - t0,
-                          final=ident, structure=choices[-1],
-                          classical_from=classical_from if modal_estimates else None)
+                          final=ident,
+                          considered={c: {"prior_sd": float(vehicle.priors[c]), "unit": vehicle.units.get(c, "-"),
+                                          "source": vehicle.prior_sources.get(c, "")} for c in considered},
+                          structure=choices[-1], classical_from=classical_from if modal_estimates else None)
 
 
 def identification_method(paths) -> str:

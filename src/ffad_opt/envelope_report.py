@@ -32,12 +32,16 @@ def format_envelope(res: EnvelopeResult) -> str:
     for i, t in enumerate(res.test_points, 1):
         lines.append(f"  {i:>2}  {t.log[-32:]:<32} {t.airspeed_ktas:7.2f} {t.qbar_psf:7.3f} " + " ".join(
             f"{t.damping[g]:9.4f} {t.margin[g]:11.4g}" for g in BRANCHES))
+    cons = bool(res.considered)
+    if cons:
+        lines.append(f"intervals include {len(res.considered)} considered parameters (vehicle priors, not estimated: "
+                     "consider covariance); 'estimated part': the interval of the estimates' covariance alone")
     if any(t.modal is not None for t in res.test_points):
         lines += _modal_lines(res)
     for g, short in BRANCHES.items():
         lines.append("")
         lines.append(f"  {'k':>2}  {short + ' KTAS':>9} {pct + ' interval':>20} {'rad/s':>7} {pct + ' rad/s':>16}"
-                     f" {'damp lin':>9} {'damp quad':>9} {'ZW':>9}")
+                     f" {'damp lin':>9} {'damp quad':>9} {'ZW':>9}" + (f" {'estimated part':>20} {'consid.':>7}  largest considered" if cons else ""))
         for s in res.steps:
             p = s.points.get(g)
             c = s.classical[g]
@@ -47,8 +51,15 @@ def format_envelope(res: EnvelopeResult) -> str:
                 continue
             lo, hi = p["speed_ktas_interval"]
             wl, wh = p["frequency_radps_interval"]
+            extra = ""
+            if cons and "speed_ktas_interval_estimated" in p:
+                el, eh = p["speed_ktas_interval_estimated"]
+                var = p["variance"]
+                top = ", ".join(c["name"] for c in var["largest_considered"][:2])
+                extra = f" {f'[{el:.3f}, {eh:.3f}]':>20} {100 * var['considered_fraction']:6.0f}%  {top}"
             lines.append(f"  {s.k:>2}  {p['speed_ktas']:9.3f} {f'[{lo:.3f}, {hi:.3f}]':>20} "
-                         f"{p['frequency_radps']:7.3f} {f'[{wl:.2f}, {wh:.2f}]':>16} {cl}")
+                         f"{p['frequency_radps']:7.3f} {f'[{wl:.2f}, {wh:.2f}]':>16} {cl}{extra}"
+                         + ("  [!] model inadequate" if s.adequate is False else ""))
         d = res.default.get(g)
         lines.append(f"      default model ({res.vehicle}): "
                      + (f"{d['speed_ktas']:.3f} KTAS, {d['frequency_radps']:.3f} rad/s" if d else "none in range"))
@@ -75,13 +86,22 @@ def format_envelope(res: EnvelopeResult) -> str:
             if s.structure is not None:
                 lines += [f"  k = {s.k}: {ln.strip()}" if i == 0 else "  " + ln for i, ln in
                           enumerate(s.structure.lines())]
+    bad = [s for s in res.steps if s.adequate is False]
+    if bad:
+        from ffad_opt.identify.adequacy import adequacy_warning
+
+        lines.append("")
+        for s in bad:
+            lines.append(f"warning: k = {s.k}: {adequacy_warning(s.adequacy)} (its intervals hold only for a model "
+                         "that fits)")
     lines.append("")
     lines.append("classical: damping ratio of the branch linear in dynamic pressure through the two highest test "
                  "points (damp lin) and quadratic through all (damp quad); Zimmerman-Weissenburger margin of the "
                  "branch and its partner (BFF: short period, BT: 2nd bending), F = a q^2 + b q + c (ZW); '-': no "
                  "zero above the test points, or too few points")
     for nt in res.notes:
-        lines.append(f"note: {nt}")
+        if " warning: model inadequate: " not in nt:   # printed above
+            lines.append(f"note: {nt}")
     return "\n".join(lines)
 
 
@@ -117,6 +137,12 @@ def _modal_lines(res: EnvelopeResult) -> list[str]:
     return out
 
 
+def _wrap(text: str, width: int) -> str:
+    import textwrap
+
+    return "\n".join(textwrap.fill(line, width) for line in text.splitlines())
+
+
 PLOT_STEM = "envelope"
 """File stem of :func:`plot_envelope`'s PNG and SVG."""
 
@@ -147,6 +173,9 @@ def plot_envelope(res: EnvelopeResult, directory, writer=None) -> list:
         hi = np.array([s.points[g]["speed_ktas_interval"][1] if g in s.points else np.nan for s in res.steps])
         ax.errorbar(ks, v, yerr=[v - lo, hi - v], fmt="o-", color="C0", capsize=4,
                     label=f"model, {100 * res.confidence:g} % interval")
+        bad = np.array([s.adequate is False for s in res.steps])
+        if bad.any():
+            ax.plot(ks[bad], v[bad], "x", color="red", ms=12, mew=2, label="model inadequate (see warning)")
         d, t = res.default.get(g), (res.truth or {}).get(g)
         ref = [x for x in np.concatenate([lo, hi]) if np.isfinite(x)]
         ref += [x["speed_ktas"] for x in (d, t) if x is not None]
@@ -177,7 +206,15 @@ def plot_envelope(res: EnvelopeResult, directory, writer=None) -> list:
         ax.set_title(f"{short} ({g}) at {res.altitude_ft:g} ft")
         ax.grid(True, alpha=0.3)
         ax.legend(fontsize=7)
-    fig.tight_layout()
+    bad = [s for s in res.steps if s.adequate is False]
+    if bad:
+        from ffad_opt.identify.adequacy import adequacy_warning
+
+        text = _wrap("\n".join(f"warning k = {s.k}: {adequacy_warning(s.adequacy)}" for s in bad), 170)
+        fig.text(0.01, 0.005, text, fontsize=7, color="red", va="bottom", ha="left")
+        fig.tight_layout(rect=(0, min(0.5, 0.02 + 0.032 * (text.count("\n") + 1)), 1, 1))
+    else:
+        fig.tight_layout()
     out = []
     for ext in ("png", "svg"):
         f = directory / f"{PLOT_STEM}.{ext}"

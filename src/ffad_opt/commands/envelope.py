@@ -34,6 +34,9 @@ def add_arguments(p) -> None:
     p.add_argument("--classical-from", choices=("model", "record"), default="model",
                    help="roots the classical damping / flutter-margin extrapolations use: each log's identified "
                         "model (default) or the record's model-free estimates (implies --modal-estimates)")
+    p.add_argument("--no-consider", action="store_true",
+                   help="intervals from the estimates' covariance only (default: they also include the vehicle "
+                        "parameters with a prior in the vehicle file that are not free: consider covariance)")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument("--plot", metavar="DIR", default=None,
                    help="write the prediction-against-number-of-logs plot (PNG and SVG) into DIR")
@@ -101,8 +104,9 @@ def run(args) -> int:
         env = envelope(args.logs, vehicle, free, altitude_ft=args.altitude_ft, confidence=args.confidence,
                        covariance=args.covariance, speed_range_kt=speed,
                        identify_options={"max_iter": args.max_iter, "method": args.method}, progress=bar,
-                       accept_unconverged=args.accept_unconverged, auto_structure=args.auto_structure,
-                       modal_estimates=args.modal_estimates, classical_from=args.classical_from)
+                       accept_unconverged=args.accept_unconverged, consider=not args.no_consider,
+                       auto_structure=args.auto_structure, modal_estimates=args.modal_estimates,
+                       classical_from=args.classical_from)
     finally:
         if bar is not None:
             bar.close()

@@ -34,7 +34,7 @@ HELP = ("maximum-likelihood identification of model parameters from flight logs:
 NOT_CONVERGED_EXIT = 3
 PLOT_FILES = ("identify_fit.png", "identify_residuals.png")
 
-_FFAD_ONLY = ("altitude_ft", "airspeed_fps", "x0_mode", "substeps", "set", "start_s", "end_s", "decimate",
+_FFAD_ONLY = ("altitude_ft", "airspeed_fps", "x0_mode", "substeps", "set", "start_s", "end_s", "decimate", "consider",
               "auto_structure")
 
 
@@ -95,6 +95,10 @@ def add_arguments(p) -> None:
                    help="FFAD: when the adequacy verdict fails, try the timing elements (servo_tau_s, "
                         "input_delay_s on logs of commands; output_delay_<group>_s, sensor_filter_<group>_hz) "
                         "and keep those the likelihood-ratio test supports (level 0.01 per round)")
+    p.add_argument("--consider", action="store_true",
+                   help="FFAD: also write the estimates' sensitivity to the vehicle parameters with a prior that are "
+                        "held fixed (JSON 'consider'; flutter-boundary --identified then includes them in its "
+                        "intervals; docs/flutter-prediction.md)")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -349,13 +353,18 @@ def _run_ffad_logs(args, spec, logs=None):
     structure = None
     if getattr(args, "auto_structure", False):
         from ffad_opt.flightlog import surface_columns
-        from ffad_opt.identify.structure_choice import candidates, choose_structure, ffad_adequacy
+        from ffad_opt.identify.adequacy import ffad_adequacy
+        from ffad_opt.identify.structure_choice import candidates, choose_structure
+
+        if getattr(args, "consider", False):
+            raise InputError("--consider cannot be combined with --auto-structure yet (give the chosen elements "
+                             "with --free and run --consider then)")
 
         noise = _sidecar_noise(args.logs)
         cands = candidates(all(surface_columns(lg) == "commands" for lg in logs), ident.result.outputs, prob.free,
                            getattr(vehicle, "timing", {}))
         ident, structure = choose_structure(fit, prob.free, cands, first=ident,
-                                            adequacy_of=lambda r: ffad_adequacy(r, vehicle, noise))
+                                            adequacy_of=lambda r: ffad_adequacy(r, noise, reference=vehicle.params))
     import numpy as np
 
     d0 = ident.data
@@ -382,14 +391,23 @@ def _run_ffad_logs(args, spec, logs=None):
                                  for i, s_ in enumerate(states) if noise_name(i) in ident.result.names}
         if ident.gust is not None:
             info["gust"] = _gust_info(ident, d0)
-    from ffad_opt.identify.adequacy import adequacy
+    from ffad_opt.identify.adequacy import ffad_adequacy
 
-    U = np.vstack([d.U for d in d0])
-    surf = [j for j, n in enumerate(ident.problem.model.inputs) if n.startswith("delta")]
-    verdict = adequacy(ident.result, U[:, surf], [ident.problem.model.inputs[j] for j in surf],
-                       _sidecar_noise(args.logs), reference=vehicle.params)
+    verdict = ffad_adequacy(ident, _sidecar_noise(args.logs), reference=vehicle.params)
     if structure is not None:
         info["structure"] = structure.as_dict()
+    if getattr(args, "consider", False):
+        from ffad_opt.identify.consider import consider_sensitivity, considered_names
+
+        cnames = considered_names(vehicle, prob.free)
+        if not cnames:
+            raise InputError(f"--consider: vehicle {vehicle.name!r} has no prior on a parameter that is not free "
+                             "(vehicle file: prior_sd / [priors])")
+        cs = consider_sensitivity(ident, logs, vehicle, prob.free, cnames, dict(
+            outputs=prob.outputs, weights=prob.weights or None, bounds=prob.bounds, start=prob.start,
+            fixed=prob.fixed, estimate_x0=prob.estimate_x0, output_bias=prob.output_bias, substeps=args.substeps,
+            jit=args.jit, method=method, method_options=(spec.method_options.get(method, {}) if spec else {})))
+        info["consider"] = cs.as_dict()
     return dict(result=ident.result, ms=None, t=np.concatenate([d.t for d in d0]), info=info,
                 notes=list(prob.notes) + list(ident.notes), units=OUTPUT_UNITS, adequacy=verdict, structure=structure,
                 param_units=parameter_units(vehicle, ident.gust), title=f"FFAD ({vehicle.name}) from " + (f"{len(logs)} logs" if len(logs) > 1 else str(args.logs[0])))
@@ -414,24 +432,9 @@ def _gust_info(ident, data) -> dict:
 
 
 def _sidecar_noise(paths) -> dict:
-    """Stated sensor noise (internal units) from the logs' JSON sidecars (same stem, ``.json``,
-    ``noise.std``): per channel the largest over the logs; {} without sidecars."""
-    import json
-    from pathlib import Path
+    from ffad_opt.identify.adequacy import sidecar_noise
 
-    from ffad_opt.identify.adequacy import stated_noise
-
-    out: dict = {}
-    for p in paths or ():
-        side = Path(p).with_suffix(".json")
-        try:
-            std = json.loads(side.read_text())["noise"]["std"]
-        except (OSError, ValueError, KeyError, TypeError):
-            continue
-        if isinstance(std, dict):
-            for k, v in stated_noise(std).items():
-                out[k] = max(out.get(k, 0.0), v)
-    return out
+    return sidecar_noise(paths)
 
 
 def _vehicle_record(args, spec, prob) -> dict:
@@ -512,8 +515,11 @@ def _run_ffad(args, spec):
     method, optimizer = _method(args)
     log = _read_ffad_log(args, args.log)
     single_only = (args.altitude_ft, args.airspeed_fps, args.multistart or None, args.x0_mode == "trim" or None)
-    if ((method or (spec.method if spec is not None else "oem")) == "fem" and "thrust" in log.channels
-            and all(v is None for v in single_only)):
+    if getattr(args, "consider", False) and not ("thrust" in log.channels and all(v is None for v in single_only)):
+        raise InputError("--consider uses the several-log estimate: the log needs a thrust channel, and "
+                         "--altitude-ft / --airspeed-fps / --multistart / --x0-mode trim do not apply")
+    if ((method or (spec.method if spec is not None else "oem")) == "fem" or getattr(args, "consider", False)) \
+            and "thrust" in log.channels and all(v is None for v in single_only):
         return _run_ffad_logs(args, spec, [log])   # filter error with the gust as a state
     with Progress("identify", unit="sensitivity runs") as progress:   # stderr, terminal only
         res_all, prob, jit = identify_ffad(

@@ -45,7 +45,7 @@ import numpy as np
 from scipy import stats
 
 __all__ = ["LEVEL", "MAX_ROUNDS", "CRITERION", "Candidate", "StructureChoice", "candidates",
-           "neg2_log_likelihood", "choose_structure", "ffad_adequacy", "sidecar_noise", "choose_by_step"]
+           "neg2_log_likelihood", "choose_structure", "choose_by_step"]
 
 #: family significance level of one round of the likelihood-ratio test (Bonferroni over its candidates)
 LEVEL = 0.01
@@ -259,42 +259,6 @@ def choose_structure(fit: Callable[[tuple], object], base_free: Sequence[str], c
     return cur, StructureChoice(base_free, tuple(chosen), tuple(tried), ok0, ok, stopped, level, method, est, n)
 
 
-# ------------------------------------------------------------------------------------------
-# the FFAD's verdict of a several-log identification (what identify and envelope compute)
-# ------------------------------------------------------------------------------------------
-def sidecar_noise(paths) -> dict:
-    """Stated sensor noise (internal units) from the logs' JSON sidecars (``noise.std``), per
-    channel the largest over the logs; {} without sidecars."""
-    import json
-    from pathlib import Path
-
-    from .adequacy import stated_noise
-
-    out: dict = {}
-    for p in paths or ():
-        if p is None:
-            continue
-        try:
-            std = json.loads(Path(p).with_suffix(".json").read_text())["noise"]["std"]
-        except (OSError, ValueError, KeyError, TypeError):
-            continue
-        if isinstance(std, dict):
-            for k, v in stated_noise(std).items():
-                out[k] = max(out.get(k, 0.0), v)
-    return out
-
-
-def ffad_adequacy(ident, vehicle, noise: Mapping[str, float] | None = None):
-    """The adequacy verdict of an :func:`~.ffad_problem.identify_ffad_logs` result (surface
-    inputs for the cross-correlation test, the stated noise, the vehicle's modal order)."""
-    from .adequacy import adequacy
-
-    U = np.vstack([d.U for d in ident.data])
-    names = ident.problem.model.inputs
-    surf = [j for j, nm in enumerate(names) if nm.startswith("delta")]
-    return adequacy(ident.result, U[:, surf], [names[j] for j in surf], noise or {}, reference=vehicle.params)
-
-
 def choose_by_step(logs, labels, paths, vehicle, free, opts, sims, tick, converged):
     """``envelope --auto-structure``: per step k the joint fit of the FlightLogs 1..k (``labels``
     their names, ``paths`` their files for the sidecars' stated noise) with the timing elements
@@ -304,6 +268,7 @@ def choose_by_step(logs, labels, paths, vehicle, free, opts, sims, tick, converg
     ``converged(result, what)`` checks each step's final fit.  Returns ``({k: fit}, [elements
     chosen by step k], [StructureChoice of step k])``."""
     from ffad_opt.flightlog import surface_columns
+    from .adequacy import ffad_adequacy, sidecar_noise
     from .ffad_problem import identify_ffad_logs
 
     commands = all(surface_columns(lg) == "commands" for lg in logs)
@@ -319,7 +284,7 @@ def choose_by_step(logs, labels, paths, vehicle, free, opts, sims, tick, converg
         tick()
         cands = candidates(commands, first.result.outputs, free + chosen, getattr(vehicle, "timing", {}))
         ident, ch = choose_structure(fit, free + chosen, cands, first=first,
-                                     adequacy_of=lambda r: ffad_adequacy(r, vehicle, noise))
+                                     adequacy_of=lambda r: ffad_adequacy(r, noise, reference=vehicle.params))
         converged(ident.result, f"logs 1..{k}" if k > 1 else f"log {labels[0]} alone")
         chosen = chosen + ch.chosen
         joint[k] = ident
