@@ -23,12 +23,21 @@ logs in flight order:
 Branches are named by genesis mode: ``eta1`` is body-freedom flutter (BFF, 1st bending with
 the short period), ``eta2`` the 1st-torsion flutter (BT).  Speeds in KTAS (and KEAS), ft/s;
 frequencies rad/s; dynamic pressure psf.  The table and the plot are :mod:`ffad_opt.envelope_report`.
+
+Options beyond the default view (absent: the output is the earlier versions'): ``auto_structure``
+(timing elements chosen per step, :func:`ffad_opt.identify.structure_choice.choose_by_step`),
+``modal_estimates`` / ``classical_from="record"`` (the record's model-free modal estimates,
+:mod:`ffad_opt.modal_estimation`, beside the model's and as the classical extrapolations' input).
+
+Size: over 500 lines because the test point, step and result types carry the JSON of those
+options beside the default fields, and the step loop that fills them is one function; the
+methods themselves live in their own modules.
 """
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Sequence
 
 import numpy as np
@@ -57,16 +66,44 @@ class TestPoint:
     damping: dict          # genesis -> damping ratio of the branch (positive stable)
     margin: dict           # genesis -> Zimmerman-Weissenburger F with the partner, (rad/s)^4
     frequency_radps: dict  # genesis -> |Im lambda|
+    #: ``--modal-estimates``: the model-free estimates of the record (:class:`~ffad_opt.modal_estimation.ModalEstimate`)
+    modal: object = None
+    #: genesis -> the test point's own model root of every branch computed (flutter branches and partners)
+    roots: dict = field(default_factory=dict)
 
     @property
     def airspeed_ktas(self) -> float:
         return self.airspeed_fps * FPS_TO_KT
 
     def as_dict(self) -> dict:
-        return {"log": self.log, "airspeed_ktas": self.airspeed_ktas, "airspeed_fps": self.airspeed_fps,
-                "zeta": self.damping.get("eta1"), "flutter_margin": self.margin.get("eta1"),
-                "altitude_ft": self.altitude_ft, "qbar_psf": self.qbar_psf, "damping_ratio": dict(self.damping),
-                "flutter_margin_radps4": dict(self.margin), "frequency_radps": dict(self.frequency_radps)}
+        d = {"log": self.log, "airspeed_ktas": self.airspeed_ktas, "airspeed_fps": self.airspeed_fps,
+             "zeta": self.damping.get("eta1"), "flutter_margin": self.margin.get("eta1"),
+             "altitude_ft": self.altitude_ft, "qbar_psf": self.qbar_psf, "damping_ratio": dict(self.damping),
+             "flutter_margin_radps4": dict(self.margin), "frequency_radps": dict(self.frequency_radps)}
+        if self.modal is not None:
+            d["modal_estimate"] = self.modal.as_dict()
+            d["modal_estimate"]["flutter_margin_radps4"] = self.record_margin()
+            d["modal_estimate"]["model"] = {g: {"frequency_radps": float(abs(r.imag)),
+                                                "damping_ratio": float(-r.real / abs(r))}
+                                            for g, r in self.roots.items()}
+        return d
+
+    def record_damping(self) -> dict:
+        """Genesis -> the record's damping ratio of the branch (None: not estimated)."""
+        return {g: (self.modal.modes[g].damping_ratio if self.modal is not None and g in self.modal.modes else None)
+                for g in BRANCHES}
+
+    def record_margin(self) -> dict:
+        """Genesis -> the Zimmerman-Weissenburger margin of the record's roots of the branch and
+        its partner (None when either is not estimated)."""
+        from ffad_opt.flutter.classical import PARTNER_BRANCH, flutter_margin
+
+        out = {}
+        for g in BRANCHES:
+            a = self.modal.eigenvalue(g) if self.modal is not None else None
+            b = self.modal.eigenvalue(PARTNER_BRANCH[g]) if self.modal is not None else None
+            out[g] = None if a is None or b is None else flutter_margin(a, b)
+        return out
 
 
 @dataclass
@@ -85,6 +122,8 @@ class StepPrediction:
     #: the adequacy verdict of the joint identification (``{adequate, tests}``,
     #: :mod:`ffad_opt.identify.adequacy`); also on every point of ``points``
     adequacy: dict | None = None
+    #: ``--auto-structure``: the :class:`~ffad_opt.identify.structure_choice.StructureChoice` of this step
+    structure: object = None
 
     @property
     def adequate(self) -> bool | None:
@@ -92,11 +131,14 @@ class StepPrediction:
 
     def as_dict(self) -> dict:
         cl = {g: {n: e.as_dict() for n, e in c.items()} for g, c in self.classical.items()}
-        return {"k": self.k, "logs": list(self.logs), "estimates": dict(self.estimates),
-                "stderr": dict(self.stderr), "converged": self.converged, "adequacy": self.adequacy,
-                "prediction": self.points,
-                "classical": cl.get("eta1", {}), "classical_bt": cl.get("eta2", {}),
-                "test_points": [t.as_dict() for t in self.test_points], "identify_s": self.identify_s}
+        d = {"k": self.k, "logs": list(self.logs), "estimates": dict(self.estimates),
+             "stderr": dict(self.stderr), "converged": self.converged, "adequacy": self.adequacy,
+             "prediction": self.points,
+             "classical": cl.get("eta1", {}), "classical_bt": cl.get("eta2", {}),
+             "test_points": [t.as_dict() for t in self.test_points], "identify_s": self.identify_s}
+        if self.structure is not None:
+            d["structure"] = self.structure.as_dict()
+        return d
 
 
 @dataclass
@@ -118,8 +160,20 @@ class EnvelopeResult:
     final: object = field(default=None, repr=False, compare=False)
     #: considered parameters (prior, not estimated): name -> {prior_sd, unit, source}
     considered: dict = field(default_factory=dict)
+    #: ``--auto-structure``: the timing elements chosen after the last log (None: not asked)
+    structure: object = None
+    #: ``--modal-estimates`` / ``--classical-from``: what the classical extrapolations use (None: not asked)
+    classical_from: str | None = None
 
     def as_dict(self) -> dict:
+        d = self._as_dict()
+        if self.structure is not None:
+            d["structure"] = self.structure.as_dict()
+        if self.classical_from is not None:
+            d["classical_from"] = self.classical_from
+        return d
+
+    def _as_dict(self) -> dict:
         return {"vehicle": self.vehicle, "free": list(self.free),
                 "free_units": {n: self.units.get(n, "-") for n in self.free}, "altitude_ft": self.altitude_ft,
                 "confidence": self.confidence, "covariance": self.covariance,
@@ -205,7 +259,8 @@ def _test_point(name, vehicle, V, h):
     damp = {g: float(damping_ratio(roots[g][0])) for g in BRANCHES}
     marg = {g: flutter_margin(roots[g][0], roots[PARTNER_BRANCH[g]][0]) for g in BRANCHES}
     freq = {g: float(abs(roots[g][0].imag)) for g in BRANCHES}
-    return TestPoint(name, float(V), float(h), float(dynamic_pressure_psf(V, h)), damp, marg, freq)
+    return TestPoint(name, float(V), float(h), float(dynamic_pressure_psf(V, h)), damp, marg, freq,
+                     roots={b: complex(roots[b][0]) for b in need})
 
 
 def sidecar_truth(paths, vehicle):
@@ -238,19 +293,50 @@ def sidecar_truth(paths, vehicle):
         return None
 
 
-def _classical(points: Sequence[TestPoint], altitude_ft: float) -> dict:
-    from ffad_opt.flutter.classical import extrapolate_damping, extrapolate_flutter_margin
+def _classical(points: Sequence[TestPoint], altitude_ft: float, source: str = "model") -> dict:
+    """The classical extrapolations of the test points' damping and margin: from each log's
+    own identified model (``source="model"``) or from the record's model-free estimates
+    (``"record"``; a branch missing at any test point gives no extrapolation, said in its note)."""
+    from ffad_opt.flutter.classical import Extrapolation, extrapolate_damping, extrapolate_flutter_margin
 
     V = [p.airspeed_fps for p in points]
     H = [p.altitude_ft for p in points]
     out = {}
     for g in BRANCHES:
-        z = [p.damping[g] for p in points]
-        F = [p.margin[g] for p in points]
-        out[g] = {f"damping_{fit}": extrapolate_damping(V, z, H, fit, reference_altitude_ft=altitude_ft)
-                  for fit in DAMPING_FITS}
-        out[g]["flutter_margin"] = extrapolate_flutter_margin(V, F, H, reference_altitude_ft=altitude_ft)
+        if source == "record":
+            z = [p.record_damping()[g] for p in points]
+            F = [p.record_margin()[g] for p in points]
+        else:
+            z = [p.damping[g] for p in points]
+            F = [p.margin[g] for p in points]
+        out[g] = {}
+        for fit in DAMPING_FITS:
+            if any(x is None for x in z):
+                out[g][f"damping_{fit}"] = Extrapolation(
+                    "damping", f"{fit} in dynamic pressure (record)", len(points), None, None, None, None,
+                    note=f"the record gives no {g} damping at every test point (model-free estimate not found)")
+            else:
+                out[g][f"damping_{fit}"] = extrapolate_damping(V, z, H, fit, reference_altitude_ft=altitude_ft)
+        if any(x is None for x in F):
+            out[g]["flutter_margin"] = Extrapolation(
+                "flutter-margin", "F = a q^2 + b q + c in dynamic pressure (record)", len(points), None, None, None,
+                None, note=f"the record gives no {g} or partner root at every test point (model-free estimate "
+                           "not found)")
+        else:
+            out[g]["flutter_margin"] = extrapolate_flutter_margin(V, F, H, reference_altitude_ft=altitude_ft)
     return out
+
+
+def _modal(log, vehicle, V, h, confidence):
+    """The record's model-free modal estimates (:func:`ffad_opt.modal_estimation.modal_estimate`),
+    its roots named by the start vehicle's branch roots at the log's condition."""
+    from ffad_opt.eom import build_model
+    from ffad_opt.flutter import FlutterModel
+    from ffad_opt.flutter.classical import branch_roots
+    from ffad_opt.modal_estimation import BRANCHES as MODES, modal_estimate
+
+    roots = branch_roots(FlutterModel(build_model(vehicle)), h, [V], MODES)
+    return modal_estimate(log, {g: roots[g][0] for g in MODES}, confidence=confidence)
 
 
 def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 120.0), confidence: float = 0.95,
@@ -319,7 +405,8 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
              speed_range_kt=(30.0, 120.0), confidence: float = 0.95, covariance: str = "corrected",
              jit: str = "auto", progress=None, names: Sequence[str] | None = None,
              identify_options: dict | None = None, truth=None, accept_unconverged: bool = False,
-             stated_noise: dict | None = None, consider: bool = True) -> EnvelopeResult:
+             stated_noise: dict | None = None, consider: bool = True, auto_structure: bool = False,
+             modal_estimates: bool = False, classical_from: str = "model") -> EnvelopeResult:
     """Predictions from the first k of ``logs`` (paths or FlightLogs, flight order), k = 1..n.
 
     ``free``: vehicle parameters estimated (any Table 5 coefficient, modal frequency or
@@ -336,6 +423,15 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     (:func:`~ffad_opt.identify.adequacy.ffad_adequacy`; ``stated_noise``: sensor-noise standard
     deviations per output in internal units for its rms test, default from the logs' JSON
     sidecars), on the step and on each of its points, and an inadequate step is noted.
+    ``auto_structure``: at each step k the joint fit of logs 1..k (with the elements chosen so
+    far) is checked for adequacy and, when it fails, the timing elements are tried and kept by
+    the likelihood-ratio test (:mod:`ffad_opt.identify.structure_choice`); log k's own fit (its
+    test point) uses the elements chosen at step k; the chosen elements are nuisance parameters
+    of the prediction (they do not enter the flutter boundary of the airframe).
+    ``modal_estimates``: every test point also gets the record's model-free estimates of the
+    flutter-relevant modes (:mod:`ffad_opt.modal_estimation`); ``classical_from="record"`` (implies
+    them) extrapolates those instead of the roots of each log's identified model (default
+    ``"model"``).
     """
     from ffad_opt.flightlog import FlightLog, read_log
     from ffad_opt.flutter.inputs import parse_speed_range
@@ -346,6 +442,9 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
 
     t0 = time.perf_counter()
     normal_quantile(confidence)
+    if classical_from not in ("model", "record"):
+        raise InputError(f"classical_from {classical_from!r}: choose model or record")
+    modal_estimates = modal_estimates or classical_from == "record"
     if covariance not in ("corrected", "cramer-rao"):
         raise InputError(f"covariance {covariance!r}: choose corrected or cramer-rao")
     if isinstance(speed_range_kt, str):
@@ -390,9 +489,17 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
         notes.append(f"warning: the identification from {what} did not converge ({r.message}); predicted from its "
                      "last iterate because of --accept-unconverged")
 
+    joint, chosen_at, choices = {}, [()] * n, [None] * n
+    if auto_structure:
+        from ffad_opt.identify.structure_choice import choose_by_step
+
+        joint, chosen_at, choices = choose_by_step(logs, labels, paths, vehicle, free, opts, sims, tick, converged)
     single = []
-    for lab, lg in zip(labels, logs):
-        single.append(identify_ffad_logs([lg], vehicle, free=free, simulators=sims, **opts))
+    for i, (lab, lg) in enumerate(zip(labels, logs)):
+        if auto_structure and i == 0:
+            single.append(joint[1])
+            continue
+        single.append(identify_ffad_logs([lg], vehicle, free=free + chosen_at[i], simulators=sims, **opts))
         converged(single[-1].result, f"log {lab} alone")
         tick()
     conds = [_condition(lg) for lg in logs]
@@ -407,23 +514,28 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
 
     atmosphere.check_altitude(float(altitude_ft))
     tests = []
-    for lab, s, (V, h) in zip(labels, single, conds):
+    for i, (lab, s, (V, h)) in enumerate(zip(labels, single, conds)):
         est = {n: float(v) for n, v in zip(free, s.result.values[:len(free)]) if n in vehicle.params}
         tests.append(_test_point(lab, vehicle.with_params(est, note="identified (one log)"), V, h))
+        if modal_estimates:
+            tests[-1] = replace(tests[-1], modal=_modal(logs[i], vehicle, V, h, confidence))
     steps = []
     for k in range(1, n + 1):
         t1 = time.perf_counter()
-        ident = single[0] if k == 1 else identify_ffad_logs(logs[:k], vehicle, free=free, simulators=sims, **opts)
-        if k > 1:
-            tick()
-            converged(ident.result, f"logs 1..{k}")
+        if auto_structure:
+            ident = joint[k]
+        else:
+            ident = single[0] if k == 1 else identify_ffad_logs(logs[:k], vehicle, free=free, simulators=sims, **opts)
+            if k > 1:
+                tick()
+                converged(ident.result, f"logs 1..{k}")
         r = ident.result
         if k == n:
             notes.extend(nt for nt in ident.notes if nt.startswith(UNCOMMON_NOTE))
         step_notes: list = []
         cs = None
         if consider and considered:
-            cs = consider_sensitivity(ident, logs[:k], vehicle, free, considered, opts, sims)
+            cs = consider_sensitivity(ident, logs[:k], vehicle, free + chosen_at[k - 1], considered, opts, sims)
         pts, sd = predict_flutter(vehicle, free, r, float(altitude_ft), speed_range_kt, confidence, covariance,
                                   notes=step_notes, consider=cs)
         notes += [f"k = {k}: {w}" for w in step_notes]
@@ -434,8 +546,8 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
         if not verdict.adequate:
             notes.append(f"k = {k}: warning: {verdict.warning()}")
         steps.append(StepPrediction(k, labels[:k], dict(zip(free, map(float, r.values[:len(free)]))), sd,
-                                    bool(r.converged), pts, _classical(tests[:k], float(altitude_ft)),
-                                    tests[:k], time.perf_counter() - t1, vd))
+                                    bool(r.converged), pts, _classical(tests[:k], float(altitude_ft), classical_from),
+                                    tests[:k], time.perf_counter() - t1, vd, structure=choices[k - 1]))
     _, dres = _boundary(vehicle, float(altitude_ft), speed_range_kt)
     notes += [f"default model: {r.describe()}" for r in dres.range_limits]
     default = {}
@@ -452,11 +564,17 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
                 truth_pts[p.genesis_mode] = _point_dict(p)
     units = parameter_units(vehicle)
     notes.append(f"identification method: {opts['method']}")
+    if modal_estimates:
+        from ffad_opt.modal_estimation import METHOD
+
+        notes.append(f"model-free modal estimates: {METHOD}; roots named by the start vehicle's; classical "
+                     f"extrapolations from the {'record' if classical_from == 'record' else 'identified models'}")
     return EnvelopeResult(vehicle.name, free, float(altitude_ft), float(confidence), covariance, tests, steps,
                           default, truth_pts, {k: units.get(k, "-") for k in free}, notes, time.perf_counter() - t0,
                           final=ident,
                           considered={c: {"prior_sd": float(vehicle.priors[c]), "unit": vehicle.units.get(c, "-"),
-                                          "source": vehicle.prior_sources.get(c, "")} for c in considered})
+                                          "source": vehicle.prior_sources.get(c, "")} for c in considered},
+                          structure=choices[-1], classical_from=classical_from if modal_estimates else None)
 
 
 def identification_method(paths) -> str:

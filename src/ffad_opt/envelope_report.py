@@ -36,6 +36,8 @@ def format_envelope(res: EnvelopeResult) -> str:
     if cons:
         lines.append(f"intervals include {len(res.considered)} considered parameters (vehicle priors, not estimated: "
                      "consider covariance); 'estimated part': the interval of the estimates' covariance alone")
+    if any(t.modal is not None for t in res.test_points):
+        lines += _modal_lines(res)
     for g, short in BRANCHES.items():
         lines.append("")
         lines.append(f"  {'k':>2}  {short + ' KTAS':>9} {pct + ' interval':>20} {'rad/s':>7} {pct + ' rad/s':>16}"
@@ -77,6 +79,13 @@ def format_envelope(res: EnvelopeResult) -> str:
         de = res.as_dict()["default_error_kt"]
         if de is not None:
             lines.append(f"  default model: {de:+.3f}")
+    if any(s.structure is not None for s in res.steps):
+        lines.append("")
+        lines.append("structure (--auto-structure; timing elements kept by the likelihood-ratio test):")
+        for s in res.steps:
+            if s.structure is not None:
+                lines += [f"  k = {s.k}: {ln.strip()}" if i == 0 else "  " + ln for i, ln in
+                          enumerate(s.structure.lines())]
     bad = [s for s in res.steps if s.adequate is False]
     if bad:
         from ffad_opt.identify.adequacy import adequacy_warning
@@ -94,6 +103,38 @@ def format_envelope(res: EnvelopeResult) -> str:
         if " warning: model inadequate: " not in nt:   # printed above
             lines.append(f"note: {nt}")
     return "\n".join(lines)
+
+
+def _modal_lines(res: EnvelopeResult) -> list[str]:
+    """The record's model-free estimates beside each test point's model-based values."""
+    from ffad_opt.modal_estimation import BRANCHES as MODES
+
+    pct = f"{100 * res.confidence:g} %"
+    out = [f"model-free modal estimates (from the record; {pct} jackknife intervals) beside the test point's model:"]
+    out.append(f"  {'#':>2}  {'mode':<12} {'rad/s':>8} {pct + ' interval':>18} {'model':>8}   {'zeta':>7} "
+               f"{pct + ' interval':>18} {'model':>7}")
+    for i, t in enumerate(res.test_points, 1):
+        if t.modal is None:
+            continue
+        for g in MODES:
+            m = t.modal.modes.get(g)
+            r = t.roots.get(g)
+            mw = abs(r.imag) if r is not None else None
+            mz = -r.real / abs(r) if r is not None else None
+            mws = f"{mw:8.3f}" if mw is not None else f"{'':>8}"
+            mzs = f"{mz:7.4f}" if mz is not None else f"{'':>7}"
+            if m is None or not m.found:
+                out.append(f"  {i:>2}  {g:<12} {'-':>8} {'not found':>18} {mws}   {'-':>7} {'':>18} {mzs}")
+                continue
+            wi = (f"[{m.frequency_radps_interval[0]:.2f}, {m.frequency_radps_interval[1]:.2f}]"
+                  if m.frequency_radps_interval else "no interval")
+            zi = (f"[{m.damping_ratio_interval[0]:.3f}, {m.damping_ratio_interval[1]:.3f}]"
+                  if m.damping_ratio_interval else "no interval")
+            out.append(f"  {i:>2}  {g:<12} {m.frequency_radps:8.3f} {wi:>18} {mws}   {m.damping_ratio:7.4f} "
+                       f"{zi:>18} {mzs}")
+    if res.classical_from == "record":
+        out.append("  (the classical extrapolations below use these record estimates)")
+    return out
 
 
 def _wrap(text: str, width: int) -> str:
