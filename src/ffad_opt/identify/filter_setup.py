@@ -142,7 +142,9 @@ def filter_problem_from(base, noise: Mapping[str, float] | None = None, noise_fr
     values; the FFAD's equilibrium initial state stays parameter-consistent, with its exact
     sensitivities), estimated initial states, RK4 substeps and compilation; ``noise`` the
     process-noise start values (default :func:`default_noise`); ``record`` a prebuilt filter
-    record to reuse (:func:`fem_setup`); ``jit`` compiles the filter recursion (default: when
+    record to reuse (:func:`fem_setup`; an output-error simulator of mode ``"linear"``, a
+:class:`~.linear_simulator.LinearSimulator`, gives the exact-discretisation record of
+:mod:`.linear_filter`); ``jit`` compiles the filter recursion (default: when
     the output-error simulator of ``base`` is compiled)."""
     base = _single_record(base)
     model = base.model
@@ -165,6 +167,14 @@ def filter_problem_from(base, noise: Mapping[str, float] | None = None, noise_fr
     if not noise:
         raise IdentificationError("method fem: no process-noise parameter (no fitted output is a state); "
                                   "give F11.. in the [fem] table")
+    if record is None and getattr(sim, "mode", None) == "linear":
+        # an LTI model (vehicle-linear): the recursion by its exact discretisation (linear_filter)
+        from .linear_filter import linear_filter_record
+
+        if tuple(sim.wrt) != free:
+            raise IdentificationError("the linear simulator's parameters differ from the problem's free set")
+        nf = len(noise) if noise_free is None else len(noise_free)
+        record = linear_filter_record(sim, len(free) + nf + len(base.x0_idx), base.out_idx)
     return fem_setup(model, t, base.U, base.Z, free, noise, noise_free=noise_free, x0=base.x0_base,
                      fixed=fixed, estimate_x0=tuple(model.states[i] for i in base.x0_idx),
                      outputs=base.outputs, bounds=bounds or None, substeps=getattr(sim, "substeps", 1),

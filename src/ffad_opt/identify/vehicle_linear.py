@@ -113,10 +113,11 @@ def output_units(vehicle) -> dict[str, tuple[float, str, str]]:
     return u
 
 
-def linear_vehicle_model(vehicle, altitude_ft: float, airspeed_fps: float):
+def linear_vehicle_model(vehicle, altitude_ft: float, airspeed_fps: float, altitude_state: bool = True):
     """``(OutputErrorModel, trim OperatingPoint)``: the linear model of ``vehicle`` about its level
     trim at the condition (module doc), no timing elements; parameters all the vehicle's,
-    defaults its values."""
+    defaults its values.  ``altitude_state=False`` leaves the state ``h`` out (filter error:
+    module doc)."""
     import casadi as ca
 
     from ffad_opt.eom import build_model, layout_of
@@ -145,9 +146,15 @@ def linear_vehicle_model(vehicle, altitude_ft: float, airspeed_fps: float):
     jac = ca.Function("linear_abcd", [xe, ue, p], [ca.jacobian(fx, xe), ca.jacobian(fx, ue),
                                                     ca.jacobian(gx, xe)[idx, :], ca.jacobian(gx, ue)[idx, :]])
     A, B, C, D = jac(ca.DM.zeros(lay.nx), ca.DM.zeros(ns), p)
+    states = tuple(lay.state_names)
+    if not altitude_state:
+        keep = [i for i, s in enumerate(states) if s != "h"]
+        A, B, C = A[keep, keep], B[keep, :], C[:, keep]
+        states = tuple(states[i] for i in keep)
+        x = ca.SX.sym("x", len(keep))
     f = ca.Function("f", [x, u, p], [ca.mtimes(A, x) + ca.mtimes(B, u)], ["x", "u", "p"], ["xdot"])
     g = ca.Function("g", [x, u, p], [ca.mtimes(C, x) + ca.mtimes(D, u)], ["x", "u", "p"], ["y"])
-    model = OutputErrorModel(MODEL_NAME, lay.state_names, tuple(lay.surfaces), outs, lay.parameter_names,
+    model = OutputErrorModel(MODEL_NAME, states, tuple(lay.surfaces), outs, lay.parameter_names,
                              f, g, constants={}, defaults=dict(vehicle.params))
     return model, op
 
@@ -357,7 +364,9 @@ def identify_linear(spec, vehicle) -> LinearIdentification:
 
     t_build = time.perf_counter()
     ref = parse_reference(spec.reference, str(spec.path))
-    base, op = linear_vehicle_model(vehicle, ref.altitude_ft, ref.airspeed_fps)
+    # filter error: without the altitude state (module doc, "Filter error")
+    base, op = linear_vehicle_model(vehicle, ref.altitude_ft, ref.airspeed_fps,
+                                    altitude_state=spec.method != "fem")
     m = build_model(vehicle)
     y_all = np.asarray(m.g(op.x, op.u, vehicle.vector()), float).ravel()
     names = layout_of(vehicle).output_names
