@@ -398,3 +398,91 @@ def test_linear_simulator_matches_scipy_lsim():
     A, B, C, D = (np.asarray(m, float) for m in tl.abcd(p))
     _, Y2, _ = signal.lsim((A, B, C, D), U, t, interp=True)
     assert np.all(np.max(np.abs(Y - Y2), axis=0) <= 1e-12 * np.max(np.abs(Y2), axis=0))
+
+
+def test_linear_filter_record_matches_rk4_recursion_and_finite_differences():
+    """The filter-error recursion of the vehicle-linear model by its exact discretisation
+    (identify/linear_filter.py) against the RK4 recursion of identify/filter_recursion.py with 40
+    substeps (an independent integrator of the same continuous model; its error at h = dt/40 is
+    ~1e-9 of the outputs' peak) for a nonzero gain, and its sensitivities against central
+    differences of its own outputs (parameter step 1e-5 relative; along a gain direction D_j step
+    1e-7: the closed loop is strongly nonlinear in K, at 1e-5 the truncation error is 1e-3, at 1e-7
+    it is 1.3e-7, measured; asserted 1e-5).  Geri
+    without the altitude state, with its servo and sensor filters (timing of geri.toml), 300
+    samples of two sines; K the steady-state gain for alpha-equation noise 0.03 (the record's F22)."""
+    from ffad_opt.identify.filter_recursion import build_filter_record
+    from ffad_opt.identify.linear_filter import linear_filter_record
+    from ffad_opt.identify.linear_simulator import build_linear_simulator
+    from ffad_opt.identify.riccati import steady_state_gain
+    from ffad_opt.identify.vehicle_linear import linear_vehicle_model, timed_linear_model
+    from ffad_opt.vehicle import load_vehicle
+
+    veh = load_vehicle("geri")
+    base, _ = linear_vehicle_model(veh, 1000.0, 75.45931758530183, altitude_state=False)
+    assert "h" not in base.states
+    free = ("Cm_delta_mid", "CL_eta1", "C_Q1_etadotV1")
+    tl = timed_linear_model(base, dict(veh.timing), free, DT, True)
+    model = tl.model
+    p = np.array([model.defaults.get(n, 0.0) for n in model.params])
+    n = 300
+    t = np.arange(n) * DT
+    U = np.column_stack([np.sin(2 * np.pi * 1.3 * t), np.sin(2 * np.pi * 3.1 * t + 0.4)]) * 0.01
+    out_idx = [model.outputs.index(o) for o in ("q", "accel_cb_fwd", "accel_rwing_aft")]
+    rng = np.random.default_rng(3)
+    Z = rng.normal(size=(n, len(out_idx))) * np.array([0.05, 3.0, 5.0])
+    A, _, C, _ = (np.asarray(v, float) for v in tl.abcd(p))
+    Q = np.zeros((model.nx, model.nx))
+    Q[1, 1] = 0.03 ** 2                                   # alpha-equation noise (the record's F22)
+    K = steady_state_gain(A, C[out_idx], Q, np.diag([0.05, 3.0, 5.0]) ** 2, DT).K
+    assert np.max(np.abs(K)) > 1e-4                        # a gain that acts
+    sim = build_linear_simulator(model, tl.abcd, DT, n, free, 0, ())
+    m = len(free) + 1                                     # + one column acting through D only
+    rec = linear_filter_record(sim, m, out_idx)
+    x0 = np.zeros(model.nx)
+    Y = rec.simulate(x0, U, Z, p, K)
+    rk = build_filter_record(model, DT, n, wrt=(), out_idx=out_idx, substeps=40, gain_sensitivity=False)
+    Y2 = rk.simulate(x0, U, Z, p, K)
+    assert np.all(np.max(np.abs(Y - Y2), axis=0) <= 1e-7 * np.max(np.abs(Y2), axis=0))
+    D = rng.normal(size=(m, model.nx, len(out_idx))) * 0.01
+    Ys, dY = rec.sensitivities(x0, np.zeros((model.nx, m)), U, Z, p, K, D)
+    assert np.array_equal(Ys, Y)
+    for j, name in enumerate(free):
+        i = model.params.index(name)
+        h = 1e-5 * max(1.0, abs(p[i]))
+        pp, pm = p.copy(), p.copy()
+        pp[i] += h
+        pm[i] -= h
+        fd = (rec.simulate(x0, U, Z, pp, K) - rec.simulate(x0, U, Z, pm, K)) / (2 * h)
+        # the gain columns D act too: the parameter's own D[j] shifts K
+        fd += (rec.simulate(x0, U, Z, p, K + 1e-7 * D[j]) - rec.simulate(x0, U, Z, p, K - 1e-7 * D[j])) / 2e-7
+        assert np.max(np.abs(fd - dY[:, :, j])) <= 1e-5 * np.max(np.abs(dY[:, :, j])), name
+    fd = (rec.simulate(x0, U, Z, p, K + 1e-7 * D[-1]) - rec.simulate(x0, U, Z, p, K - 1e-7 * D[-1])) / 2e-7
+    assert np.max(np.abs(fd - dY[:, :, -1])) <= 1e-5 * np.max(np.abs(dY[:, :, -1]))
+
+
+FEM_PROBLEM = ROOT / "problems" / "geri" / "raw-mode1-fem.toml"
+
+
+@needs_data
+def test_real_record_filter_error_converges(capsys):
+    """Filter error on the raw record (problems/geri/raw-mode1-fem.toml: flaps + mode 1, process
+    noise F22 on the alpha equation).  Measured (docs/geri.md "Filter error"): converged in 13
+    iterations, no R freeze, F22 = 0.0329 +- 0.0021 (colour-corrected) rad/sqrt(s), simulated-output
+    r2_mean 0.488 (OE on the same set: 0.553), Cm_delta_mid -0.220 +- 0.011.  Asserted: convergence
+    without the R freeze within 25 iterations, and the numbers to 0.02 in R^2 / 15 % in F22 (BLAS
+    and iteration order move the last digits; the relaxation's stopping point moves F22 most)."""
+    rc = main(["identify", "--problem", str(FEM_PROBLEM), "--json"])
+    d = json.loads(capsys.readouterr().out)
+    assert rc == 0
+    assert d["method"] == "fem" and d["converged"] is True
+    assert d["r_frozen_after_iteration"] is None and d["iterations"] <= 25
+    par = {p["name"]: p for p in d["parameters"]}
+    assert par["F22"]["kind"] == "noise"
+    assert par["F22"]["estimate"] == pytest.approx(0.0329, rel=0.15)
+    assert 0 < par["F22"]["stderr_corrected"] < 0.2 * par["F22"]["estimate"]
+    assert par["Cm_delta_mid"]["estimate"] == pytest.approx(-0.220, abs=0.03)
+    fq = d["fit_quality"]
+    assert fq["output"] == "simulated"
+    assert abs(fq["r2_mean"] - 0.488) < 0.02
+    assert all(v["r2"] > 0.35 and 0 < v["theil"] < 0.55 for v in fq["outputs"].values())
+    assert fq["r2_mean"] > fq["start"]["r2_mean"]

@@ -33,6 +33,14 @@ The record
     outputs of the start vehicle are subtracted); then the ``[conditioning]`` table
     (:mod:`.conditioning`), if any, is applied to inputs and outputs alike.
 
+Filter error (``--method fem``)
+    The model leaves out the altitude state ``h``: its only coupling is the density gradient
+    (``d alpha'/dh = 1.26e-5`` 1/(ft s) for Geri at 23 m/s), so its mode is a pure integrator
+    (eigenvalue 5e-15) that no output observes, driven by any process noise on ``alpha``,
+    ``theta`` or ``q``: the filter's Riccati equation then has no stabilizing solution.  The
+    filter recursion is the exact discretisation of :mod:`.linear_filter` (no RK4 substeps);
+    input delays are fixed shifts of the inputs.
+
 Reported beside the estimate: per output the R^2 and Theil's inequality coefficient of the
 *simulated* output (:mod:`.fit_quality`), for every method (filter error: the deterministic
 simulation at its estimate, not the one-step prediction).
