@@ -397,6 +397,9 @@ def identify_linear(spec, vehicle) -> LinearIdentification:
     tl = timed_linear_model(base, tvals, spec.free, dt, ref.commands, tb)
     model = tl.model
     notes = list(notes) + list(tl.notes)
+    if spec.method == "fem":
+        notes.append("filter error: the altitude state is left out (an integrator no output sees); the filter "
+                     "recursion is the exact discretisation of the linear model")
     if spec.method != "oem" and any(model.params[k] in spec.free for _, k in tl.delays):
         raise IdentificationError(f"{spec.path}: a freed input delay needs method oem (the other methods use the "
                                   "continuous model, to which the delay is applied as a fixed shift of the inputs)")
