@@ -143,9 +143,9 @@ def filter_problem_from(base, noise: Mapping[str, float] | None = None, noise_fr
     sensitivities), estimated initial states, RK4 substeps and compilation; ``noise`` the
     process-noise start values (default :func:`default_noise`); ``record`` a prebuilt filter
     record to reuse (:func:`fem_setup`; an output-error simulator of mode ``"linear"``, a
-:class:`~.linear_simulator.LinearSimulator`, gives the exact-discretisation record of
-:mod:`.linear_filter`); ``jit`` compiles the filter recursion (default: when
-    the output-error simulator of ``base`` is compiled)."""
+    :class:`~.linear_simulator.LinearSimulator`, gives the exact-discretisation record of
+    :mod:`.linear_filter`); ``jit`` compiles the filter recursion (default: when the
+    output-error simulator of ``base`` is compiled)."""
     base = _single_record(base)
     model = base.model
     if len(getattr(base, "bias_idx", ())):

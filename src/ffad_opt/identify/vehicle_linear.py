@@ -37,7 +37,9 @@ Filter error (``--method fem``)
     The model leaves out the altitude state ``h``: its only coupling is the density gradient
     (``d alpha'/dh = 1.26e-5`` 1/(ft s) for Geri at 23 m/s), so its mode is a pure integrator
     (eigenvalue 5e-15) that no output observes, driven by any process noise on ``alpha``,
-    ``theta`` or ``q``: the filter's Riccati equation then has no stabilizing solution.  The
+    ``theta`` or ``q``: the filter's Riccati equation then has no stabilizing solution (with
+    ``h`` kept, whether the solver counts the Hamiltonian's eigenvalue pair at 0 as stable is
+    decided by rounding: F22 alone ran, F22 with F44 failed).  The
     filter recursion is the exact discretisation of :mod:`.linear_filter` (no RK4 substeps);
     input delays are fixed shifts of the inputs.
 
