@@ -33,6 +33,16 @@ The record
     outputs of the start vehicle are subtracted); then the ``[conditioning]`` table
     (:mod:`.conditioning`), if any, is applied to inputs and outputs alike.
 
+Filter error (``--method fem``)
+    The model leaves out the altitude state ``h``: its only coupling is the density gradient
+    (``d alpha'/dh = 1.26e-5`` 1/(ft s) for Geri at 23 m/s), so its mode is a pure integrator
+    (eigenvalue 5e-15) that no output observes, driven by any process noise on ``alpha``,
+    ``theta`` or ``q``: the filter's Riccati equation then has no stabilizing solution (with
+    ``h`` kept, whether the solver counts the Hamiltonian's eigenvalue pair at 0 as stable is
+    decided by rounding: F22 alone ran, F22 with F44 failed).  The
+    filter recursion is the exact discretisation of :mod:`.linear_filter` (no RK4 substeps);
+    input delays are fixed shifts of the inputs.
+
 Reported beside the estimate: per output the R^2 and Theil's inequality coefficient of the
 *simulated* output (:mod:`.fit_quality`), for every method (filter error: the deterministic
 simulation at its estimate, not the one-step prediction).
@@ -113,10 +123,11 @@ def output_units(vehicle) -> dict[str, tuple[float, str, str]]:
     return u
 
 
-def linear_vehicle_model(vehicle, altitude_ft: float, airspeed_fps: float):
+def linear_vehicle_model(vehicle, altitude_ft: float, airspeed_fps: float, altitude_state: bool = True):
     """``(OutputErrorModel, trim OperatingPoint)``: the linear model of ``vehicle`` about its level
     trim at the condition (module doc), no timing elements; parameters all the vehicle's,
-    defaults its values."""
+    defaults its values.  ``altitude_state=False`` leaves the state ``h`` out (filter error:
+    module doc)."""
     import casadi as ca
 
     from ffad_opt.eom import build_model, layout_of
@@ -145,9 +156,15 @@ def linear_vehicle_model(vehicle, altitude_ft: float, airspeed_fps: float):
     jac = ca.Function("linear_abcd", [xe, ue, p], [ca.jacobian(fx, xe), ca.jacobian(fx, ue),
                                                     ca.jacobian(gx, xe)[idx, :], ca.jacobian(gx, ue)[idx, :]])
     A, B, C, D = jac(ca.DM.zeros(lay.nx), ca.DM.zeros(ns), p)
+    states = tuple(lay.state_names)
+    if not altitude_state:
+        keep = [i for i, s in enumerate(states) if s != "h"]
+        A, B, C = A[keep, keep], B[keep, :], C[:, keep]
+        states = tuple(states[i] for i in keep)
+        x = ca.SX.sym("x", len(keep))
     f = ca.Function("f", [x, u, p], [ca.mtimes(A, x) + ca.mtimes(B, u)], ["x", "u", "p"], ["xdot"])
     g = ca.Function("g", [x, u, p], [ca.mtimes(C, x) + ca.mtimes(D, u)], ["x", "u", "p"], ["y"])
-    model = OutputErrorModel(MODEL_NAME, lay.state_names, tuple(lay.surfaces), outs, lay.parameter_names,
+    model = OutputErrorModel(MODEL_NAME, states, tuple(lay.surfaces), outs, lay.parameter_names,
                              f, g, constants={}, defaults=dict(vehicle.params))
     return model, op
 
@@ -357,7 +374,9 @@ def identify_linear(spec, vehicle) -> LinearIdentification:
 
     t_build = time.perf_counter()
     ref = parse_reference(spec.reference, str(spec.path))
-    base, op = linear_vehicle_model(vehicle, ref.altitude_ft, ref.airspeed_fps)
+    # filter error: without the altitude state (module doc, "Filter error")
+    base, op = linear_vehicle_model(vehicle, ref.altitude_ft, ref.airspeed_fps,
+                                    altitude_state=spec.method != "fem")
     m = build_model(vehicle)
     y_all = np.asarray(m.g(op.x, op.u, vehicle.vector()), float).ravel()
     names = layout_of(vehicle).output_names
@@ -380,6 +399,9 @@ def identify_linear(spec, vehicle) -> LinearIdentification:
     tl = timed_linear_model(base, tvals, spec.free, dt, ref.commands, tb)
     model = tl.model
     notes = list(notes) + list(tl.notes)
+    if spec.method == "fem":
+        notes.append("filter error: the altitude state is left out (an integrator no output sees); the filter "
+                     "recursion is the exact discretisation of the linear model")
     if spec.method != "oem" and any(model.params[k] in spec.free for _, k in tl.delays):
         raise IdentificationError(f"{spec.path}: a freed input delay needs method oem (the other methods use the "
                                   "continuous model, to which the delay is applied as a fixed shift of the inputs)")
