@@ -30,7 +30,7 @@ directory of links to the committed files, so a default output lands in the sand
 ``tmp_path/shared``, a link to the repository's ``../shared``; its commands run in order with
 ``bash -c`` (so ``>`` and globs work as for a user), ``ffad-opt`` and ``python`` being this
 test's environment's.  A command that names ``../shared`` or a problem under
-``problems/fvsysid`` / ``problems/hfb320`` (their records are in ``../shared``) is skipped when
+``problems/fvsysid`` / ``problems/hfb320`` / ``problems/geri/`` (their records are in ``../shared``) is skipped when
 that directory is absent.  Each command must exit with status 0.
 
 **Markers** (HTML comments, invisible when rendered), for the nearest example command above
@@ -60,7 +60,7 @@ SHARED = REPO.parent / "shared"
 DOC_FILES = (REPO / "README.md", *sorted((REPO / "docs").glob("*.md")))
 SHELL_LANGUAGES = {"", "bash", "sh", "shell", "console", "text"}
 TIMEOUT_S = 600
-_SHARED_HINTS = ("../shared", "problems/fvsysid", "problems/hfb320")
+_SHARED_HINTS = ("../shared", "problems/fvsysid", "problems/hfb320", "problems/geri/", "bench/geri")
 _MARKER = re.compile(r"<!--\s*docs-test:(.*?)-->", re.S)
 _PLACEHOLDER = re.compile(r"^[A-Z][A-Z0-9_]*(\.[A-Za-z0-9]+)?$")
 _OPTION = re.compile(r"(?<![\w-])(--?[A-Za-z][\w-]*)")
