@@ -31,7 +31,8 @@ directory of links to the committed files, so a default output lands in the sand
 ``bash -c`` (so ``>`` and globs work as for a user), ``ffad-opt`` and ``python`` being this
 test's environment's.  A command that names ``../shared`` or a problem under
 ``problems/fvsysid`` / ``problems/hfb320`` / ``problems/geri/`` (their records are in ``../shared``) is skipped when
-that directory is absent.  Each command must exit with status 0.
+that directory is absent, and so are the commands after it in its block (they may read what
+it writes).  Each command must exit with status 0.
 
 **Markers** (HTML comments, invisible when rendered), for the nearest example command above
 them in the same file (which must be concrete):
@@ -317,7 +318,7 @@ def test_example_block_runs(key, tmp_path):
     ran = 0
     for example in BLOCKS[key]:
         if needs_shared(example.text) and not SHARED.is_dir():
-            continue
+            break     # the rest of the block may read what this command writes
         proc = run_example(example, cwd)
         ran += 1
         output = proc.stdout + proc.stderr
