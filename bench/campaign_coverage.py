@@ -110,7 +110,7 @@ def time_one_campaign(spec_kw: dict, seed: int, method: str = "oem") -> dict:
     """Wall time of one campaign (simulate all logs, identify them jointly, predict), warm."""
     from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_vehicle
     from ffad_opt.envelope import predict_flutter
-    from ffad_opt.identify.ffad_problem import identify_ffad_logs
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
     from ffad_opt.vehicle import load_vehicle
 
     out = {}

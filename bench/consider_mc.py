@@ -5,7 +5,7 @@ One campaign (``scripts/make_campaign.py`` defaults: seed 1, three 20 s logs at 
 3000 ft, turbulence 1 ft/s; joint filter error of C_Q1_alpha, zeta1, omega1 as ``envelope``
 does).  The considered parameters are the FFAD vehicle's priors (``problems/ffad.toml``
 ``[priors]``) that are not free.  Predicted: ``var_c = sum_j (g_c,j sd_j)^2`` with
-``g_c = dV/dc + dV/dtheta D`` (:mod:`ffad_opt.identify.consider`, :mod:`ffad_opt.flutter.consider`).
+``g_c = dV/dc + dV/dtheta D`` (:mod:`ffad_opt.identify.core.consider`, :mod:`ffad_opt.flutter.consider`).
 Monte Carlo: draw ``c_j`` from the priors (independent normals, seed ``--seed``), identify
 again from the same logs with the vehicle at ``c_j`` (start: the nominal estimate), re-solve the
 BFF point exactly (Newton, :func:`ffad_opt.flutter.sensitivity.resolve_points`) at
@@ -43,8 +43,8 @@ def main(argv=None) -> int:
     from ffad_opt.flightlog import FlightLog, parse_column
     from ffad_opt.flutter.sensitivity import BoundarySensitivity, ResolveProblem, resolve_points
     from ffad_opt.envelope import predict_flutter, _boundary
-    from ffad_opt.identify.consider import consider_sensitivity, considered_names
-    from ffad_opt.identify.ffad_problem import identify_ffad_logs
+    from ffad_opt.identify.models.aeroelastic.consider import consider_sensitivity, considered_names
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
     from ffad_opt.units import FPS_TO_KT
     from ffad_opt.vehicle import load_vehicle
 

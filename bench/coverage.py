@@ -115,8 +115,8 @@ def main(argv=None) -> int:
 def study(args, kind, log0, truth_params, t0) -> float:
     """One Monte Carlo study (noise ``kind``); prints the table, returns chi2 / dof (CR)."""
     from ffad_opt.errors import IdentificationError
-    from ffad_opt.identify.engine import estimate
-    from ffad_opt.identify.ffad import identify_log, log_data
+    from ffad_opt.identify.core.engine import estimate
+    from ffad_opt.identify.models.aeroelastic.family import identify_log, log_data
 
     sigma = noise_std_internal()
     rng = np.random.default_rng(args.seed + (0 if kind == "white" else 1))

@@ -34,16 +34,16 @@ NOISE = {"F11": 0.02, "F22": 0.002, "F33": 0.02, "F44": 0.02}
 
 def main(argv=None) -> int:
     from ffad_opt.errors import FfadError
-    from ffad_opt.identify.filter_error import estimate_fem, fem_setup
-    from ffad_opt.identify.records import read_asc
-    from ffad_opt.identify.reference_cases import HFB320_X0 as BOOK_X0
-    from ffad_opt.identify.reference_cases import reference_model
+    from ffad_opt.identify.methods.filter_error.estimate import estimate_fem, fem_setup
+    from ffad_opt.identify.problem_files.records import read_asc
+    from ffad_opt.identify.models.reference_cases import HFB320_X0 as BOOK_X0
+    from ffad_opt.identify.models.reference_cases import reference_model
 
     def hfb320_model():
         return reference_model("hfb320")
 
     PARAMS, BOOK_START = hfb320_model().params, dict(hfb320_model().defaults)
-    from ffad_opt.identify.sensitivity import rk4_step
+    from ffad_opt.identify.core.sensitivity import rk4_step
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, default=100, help="number of simulated records")

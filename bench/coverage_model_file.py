@@ -37,8 +37,8 @@ def _script():
 
 
 def one_run(seed: int):
-    from ffad_opt.identify.engine import estimate
-    from ffad_opt.identify.problem import load_problem
+    from ffad_opt.identify.core.engine import estimate
+    from ffad_opt.identify.problem_files.problem import load_problem
 
     s = _script()
     spec = load_problem(s.PROBLEM)
@@ -66,7 +66,7 @@ def main() -> None:
     est = np.array([o[1] for o in out])[conv]
     se = np.array([o[2] for o in out])[conv]
     truth = out[0][3]
-    from ffad_opt.identify.problem import load_problem
+    from ffad_opt.identify.problem_files.problem import load_problem
 
     names = load_problem(_script().PROBLEM).free
     print(f"{a.runs} runs (seeds {a.seed}..{a.seed + a.runs - 1}), {conv.sum()} converged, "

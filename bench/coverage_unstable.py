@@ -1,7 +1,7 @@
 """Monte Carlo coverage of the standard errors of ``--method multiple-shooting`` on an
 unstable plant flown closed loop.
 
-Each run simulates a record of the unstable aircraft (``identify/reference_cases.py``:
+Each run simulates a record of the unstable aircraft (``identify/models/reference_cases.py``:
 :func:`closed_loop_record`, 301 samples at 0.05 s, true root +0.69 1/s, one-sample-delay
 state feedback, pilot 3-2-1-1 and doublet, white Gaussian sensor noise, seed = base seed +
 run index), estimates the 5 free parameters with multiple shooting (node every 10 samples)
@@ -34,14 +34,14 @@ FREE = ("Zw", "Zde", "Mw", "Mq", "Mde")
 
 
 def one_run(seed: int):
-    from ffad_opt.identify.reference_cases import UNSTABLE_TRUTH, closed_loop_record, reference_model
+    from ffad_opt.identify.models.reference_cases import UNSTABLE_TRUTH, closed_loop_record, reference_model
 
     def unstable_aircraft_model():
         return reference_model("unstable-aircraft")
 
     UNSTABLE_START = dict(unstable_aircraft_model().defaults)
-    from ffad_opt.identify.multiple_shooting import estimate_multiple_shooting
-    from ffad_opt.identify.oeproblem import setup
+    from ffad_opt.identify.methods.multiple_shooting.estimate import estimate_multiple_shooting
+    from ffad_opt.identify.core.oeproblem import setup
 
     model = unstable_aircraft_model()
     t, de, z, _ = closed_loop_record(seed=seed)

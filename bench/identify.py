@@ -146,17 +146,17 @@ def compare(label, prob, ours_fn, theta0, repeat, repeat_baseline, run_baseline=
 # cases
 # ------------------------------------------------------------------------------------------
 def hfb_case(args, ratios):
-    from ffad_opt.identify.engine import estimate
-    from ffad_opt.identify.oeproblem import setup
-    from ffad_opt.identify.records import read_asc
-    from ffad_opt.identify.reference_cases import HFB320_X0 as BOOK_X0
-    from ffad_opt.identify.reference_cases import reference_model
+    from ffad_opt.identify.core.engine import estimate
+    from ffad_opt.identify.core.oeproblem import setup
+    from ffad_opt.identify.problem_files.records import read_asc
+    from ffad_opt.identify.models.reference_cases import HFB320_X0 as BOOK_X0
+    from ffad_opt.identify.models.reference_cases import reference_model
 
     def hfb320_model():
         return reference_model("hfb320")
 
     PARAMS, BOOK_START = hfb320_model().params, dict(hfb320_model().defaults)
-    from ffad_opt.identify.simulator import build_simulator
+    from ffad_opt.identify.core.simulator import build_simulator
 
     path = hfb_file()
     print(f"=== HFB-320 ({path})")
@@ -197,9 +197,9 @@ def ffad_60s_log(path: Path) -> Path:
 
 def ffad_case(args, ratios, label, log_path, free):
     from ffad_opt.flightlog import read_log
-    from ffad_opt.identify.engine import estimate
-    from ffad_opt.identify.oeproblem import start_vector
-    from ffad_opt.identify.ffad import identify_log
+    from ffad_opt.identify.core.engine import estimate
+    from ffad_opt.identify.core.oeproblem import start_vector
+    from ffad_opt.identify.models.aeroelastic.family import identify_log
 
     log = read_log(log_path)
     base_nfev = 0

@@ -15,7 +15,7 @@ record is absent):
   (node every 10 samples, IPOPT) that finds the unstable plant is timed beside it, as it is
   for every case (there it reaches the output-error optimum).
 
-Ours: :func:`~ffad_opt.identify.engine.estimate_problem` (Gauss-Newton with exact CasADi
+Ours: :func:`~ffad_opt.identify.core.engine.estimate_problem` (Gauss-Newton with exact CasADi
 forward sensitivities, R relaxed every iteration, stop at a relative change of det(R) < 1e-4).
 Baseline: ``bench/identify.py``'s :func:`baseline`: ``least_squares`` (trf, 2-point FD
 Jacobian, ``x_scale="jac"``) on the residuals ``(z - y) / sqrt(r_i)`` from the *same*
@@ -61,8 +61,8 @@ def shared_dir() -> Path:
 def build(problem: str, jit: bool):
     """``(prob, start)``: the output-error problem of a problem file (one record or its
     segments), the simulator compiled or not."""
-    from ffad_opt.identify.problem import default_model_factories, load_problem
-    from ffad_opt.identify.problem_segments import base_problem
+    from ffad_opt.identify.problem_files.problem import default_model_factories, load_problem
+    from ffad_opt.identify.problem_files.segments import base_problem
 
     spec = load_problem(ROOT / "problems" / "fvsysid" / f"{problem}.toml")
     prob, _ = base_problem(spec, default_model_factories()[spec.model](), jit=jit)
@@ -70,7 +70,7 @@ def build(problem: str, jit: bool):
 
 
 def run_case(label, problem, args, ratios, ms=False):
-    from ffad_opt.identify.engine import estimate_problem
+    from ffad_opt.identify.core.engine import estimate_problem
 
     print(f"=== {label} (problems/fvsysid/{problem}.toml)")
     for jit in ((True, False) if not args.no_jit else (False,)):
@@ -106,7 +106,7 @@ def run_case(label, problem, args, ratios, ms=False):
         if same:
             ratios.append((f"{label} {tag}", ratio, compiled))
         if ms and compiled:
-            from ffad_opt.identify.multiple_shooting import estimate_multiple_shooting
+            from ffad_opt.identify.methods.multiple_shooting.estimate import estimate_multiple_shooting
 
             t_ms, rms = time_best(lambda: estimate_multiple_shooting(prob, start), 1)
             print(f"  multiple shooting (IPOPT, incl. its NLP build): {t_ms:.3f} s, {rms.iterations} "

@@ -59,7 +59,7 @@ def _sigma_diff(a, b):
 
 def _fem_vs_fd(label, make, start, args, ratios, compiled):
     """Time ours (exact) and the FD variants of the same filter-error problem."""
-    from ffad_opt.identify.filter_error import estimate_filter_problem
+    from ffad_opt.identify.methods.filter_error.estimate import estimate_filter_problem
 
     prob = make("exact")
     t_ours, res = time_best(lambda: estimate_filter_problem(prob, start), args.repeat)
@@ -82,12 +82,12 @@ def _fem_vs_fd(label, make, start, args, ratios, compiled):
 
 
 def hfb320(args, ratios):
-    from ffad_opt.identify.diagnostics import residual_diagnostics
-    from ffad_opt.identify.engine import estimate
-    from ffad_opt.identify.filter_error import fem_setup
-    from ffad_opt.identify.records import read_asc
-    from ffad_opt.identify.reference_cases import HFB320_X0 as BOOK_X0
-    from ffad_opt.identify.reference_cases import reference_model
+    from ffad_opt.identify.core.diagnostics import residual_diagnostics
+    from ffad_opt.identify.core.engine import estimate
+    from ffad_opt.identify.methods.filter_error.estimate import fem_setup
+    from ffad_opt.identify.problem_files.records import read_asc
+    from ffad_opt.identify.models.reference_cases import HFB320_X0 as BOOK_X0
+    from ffad_opt.identify.models.reference_cases import reference_model
 
     def hfb320_model():
         return reference_model("hfb320")
@@ -132,17 +132,17 @@ def hfb320(args, ratios):
 
 
 def unstable(args, ratios):
-    from ffad_opt.identify.filter_error import fem_setup
-    from ffad_opt.identify.records import read_unstable_asc
-    from ffad_opt.identify.reference_cases import UNSTABLE_S, reference_model
+    from ffad_opt.identify.methods.filter_error.estimate import fem_setup
+    from ffad_opt.identify.problem_files.records import read_unstable_asc
+    from ffad_opt.identify.models.reference_cases import UNSTABLE_S, reference_model
 
     def unstable_aircraft_model():
         return reference_model("unstable-aircraft")
 
     UNSTABLE_START = dict(unstable_aircraft_model().defaults)
-    from ffad_opt.identify.oeproblem import setup
-    from ffad_opt.identify.stabilized import stabilized_problem
-    from ffad_opt.identify.engine import estimate_problem
+    from ffad_opt.identify.core.oeproblem import setup
+    from ffad_opt.identify.methods.stabilized.estimate import stabilized_problem
+    from ffad_opt.identify.core.engine import estimate_problem
 
     path = shared() / "fvsysid" / "unStabAC_sim.asc"
     if not path.is_file():
@@ -180,11 +180,11 @@ def unstable(args, ratios):
 
 def ffad(args, ratios):
     from ffad_opt.flightlog import read_log
-    from ffad_opt.identify.ffad import identify_log
-    from ffad_opt.identify.filter_error import filter_problem_from
-    from ffad_opt.identify.oeproblem import setup
-    from ffad_opt.identify.sensitivity import rk4_step
-    from ffad_opt.identify.simulator import build_simulator
+    from ffad_opt.identify.models.aeroelastic.family import identify_log
+    from ffad_opt.identify.methods.filter_error.estimate import filter_problem_from
+    from ffad_opt.identify.core.oeproblem import setup
+    from ffad_opt.identify.core.sensitivity import rk4_step
+    from ffad_opt.identify.core.simulator import build_simulator
 
     print("=== FFAD, 10 s with white process noise on alpha_dot, q_dot (11 states, 5 substeps, "
           "3 parameters + F22..F44)")

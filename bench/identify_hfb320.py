@@ -44,18 +44,18 @@ for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
 import numpy as np  # noqa: E402  (after the thread settings)
 from scipy.optimize import least_squares  # noqa: E402
 
-from ffad_opt.identify.engine import estimate, multistart
-from ffad_opt.identify.oeproblem import setup
-from ffad_opt.identify.equation_error import robust_estimate
-from ffad_opt.identify.records import read_asc
-from ffad_opt.identify.reference_cases import HFB320_X0 as BOOK_X0
-from ffad_opt.identify.reference_cases import reference_model
+from ffad_opt.identify.core.engine import estimate, multistart
+from ffad_opt.identify.core.oeproblem import setup
+from ffad_opt.identify.methods.equation_error.estimate import robust_estimate
+from ffad_opt.identify.problem_files.records import read_asc
+from ffad_opt.identify.models.reference_cases import HFB320_X0 as BOOK_X0
+from ffad_opt.identify.models.reference_cases import reference_model
 
 def hfb320_model():
     return reference_model("hfb320")
 
 PARAMS, BOOK_START = hfb320_model().params, dict(hfb320_model().defaults)
-from ffad_opt.identify.simulator import build_simulator
+from ffad_opt.identify.core.simulator import build_simulator
 
 
 def data_file() -> Path:

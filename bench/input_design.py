@@ -40,7 +40,7 @@ def campaign_seed(study_seed: int, i: int) -> int:
 
 def identify(logs, base, free):
     from ffad_opt.flightlog import read_log
-    from ffad_opt.identify.ffad_problem import identify_ffad_logs
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
 
     with tempfile.TemporaryDirectory() as tmp:
         read = []
@@ -71,7 +71,7 @@ def run_seed(i, args, base, truth, truth_bff, simulator):
     from ffad_opt.design.plan import DesignSpec, design_input
     from ffad_opt.simulate import simulate
     from ffad_opt.units import KT_TO_FPS
-    from ffad_opt.identify.ffad_noise import GUST_NOISE
+    from ffad_opt.identify.models.aeroelastic.noise import GUST_NOISE
 
     cs = campaign_seed(args.study_seed, i)
     spec = CampaignSpec(seed=cs, duration_s=args.duration_s)

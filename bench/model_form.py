@@ -67,9 +67,9 @@ def _flight_log(res):
 def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True) -> dict:
     from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_flutter, truth_vehicle
     from ffad_opt.envelope import predict_flutter
-    from ffad_opt.identify.adequacy import ffad_adequacy
-    from ffad_opt.identify.consider import consider_sensitivity, considered_names
-    from ffad_opt.identify.ffad_problem import identify_ffad_logs
+    from ffad_opt.identify.core.adequacy import ffad_adequacy
+    from ffad_opt.identify.models.aeroelastic.consider import consider_sensitivity, considered_names
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
     from ffad_opt.vehicle import load_vehicle
 
     timing, factors, element = CASES[case]
@@ -83,7 +83,7 @@ def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True) ->
     t0 = time.perf_counter()
     sim_res = simulate_campaign(spec, truth)
     logs = [_flight_log(r) for r in sim_res]
-    from ffad_opt.identify.adequacy import stated_noise
+    from ffad_opt.identify.core.adequacy import stated_noise
 
     noise = {}
     for r in sim_res:   # the sidecars' noise.std (what sidecar_noise reads from files)

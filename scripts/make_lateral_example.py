@@ -24,8 +24,8 @@ NOISE = {"beta": 0.001, "p": 0.002, "r": 0.002, "phi": 0.002, "ay": 0.05}
 
 def simulate(seed: int = 1, dt: float = 0.02, duration_s: float = 20.0):
     """``(t, u (N, 2), z (N, 5), y (N, 5))`` of the example model at :data:`TRUTH`."""
-    from ffad_opt.identify.problem import load_problem
-    from ffad_opt.identify.sensitivity import rk4_step
+    from ffad_opt.identify.problem_files.problem import load_problem
+    from ffad_opt.identify.core.sensitivity import rk4_step
 
     model = load_problem(PROBLEM).model_definition.build()
     n = int(round(duration_s / dt)) + 1

@@ -1,4 +1,4 @@
-"""Model adequacy verdict (``identify/adequacy.py``).
+"""Model adequacy verdict (``identify/core/adequacy.py``).
 
 Oracles: the independence statistic N R^2 of a white residual on a coloured input is
 chi-square(2L + 1) (its mean over seeded draws); a residual made of the input 3 samples late
@@ -13,9 +13,9 @@ import types
 import numpy as np
 import pytest
 
-from ffad_opt.identify.adequacy import (CROSS_LAGS, Adequacy, AdequacyTest, adequacy, input_cross_correlation,
+from ffad_opt.identify.core.adequacy import (CROSS_LAGS, Adequacy, AdequacyTest, adequacy, input_cross_correlation,
                                         stated_noise)
-from ffad_opt.identify.diagnostics import residual_diagnostics
+from ffad_opt.identify.core.diagnostics import residual_diagnostics
 
 
 def _coloured(rng, n):
@@ -128,7 +128,7 @@ def _flight_log(res, shift=0):
 def test_ffad_fit_of_a_late_response_is_inadequate(calm_log, shift):
     """Truth = the fitted model (default vehicle): adequate; the responses 20 ms late: the
     cross-correlation test fails at a positive lag and names the timing elements."""
-    from ffad_opt.identify.ffad import identify_log
+    from ffad_opt.identify.models.aeroelastic.family import identify_log
     from ffad_opt.vehicle import load_vehicle
 
     veh = load_vehicle("ffad")

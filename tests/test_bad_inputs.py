@@ -51,7 +51,7 @@ def test_a_name_given_twice_is_one_line(capsys, argv, option):
 
 def test_library_refuses_duplicate_free_names():
     from ffad_opt.errors import InputError
-    from ffad_opt.identify.ffad_problem import check_problem_names
+    from ffad_opt.identify.models.aeroelastic.problem import check_problem_names
 
     with pytest.raises(InputError, match="free parameter C_Q1_alpha given twice"):
         check_problem_names(None, ("C_Q1_alpha", "zeta1", "C_Q1_alpha"))
@@ -254,7 +254,7 @@ def test_calm_log_with_filter_error_says_why(capsys):
 def test_calm_fem_message_names_the_log():
     """The Riccati failure of the random-walk form on a calm log is turned into the same advice."""
     from ffad_opt.flightlog import read_log
-    from ffad_opt.identify.ffad_problem import calm_fem_message
+    from ffad_opt.identify.models.aeroelastic.problem import calm_fem_message
 
     msg = calm_fem_message([read_log(LOG)], "no stabilizing solution")
     assert msg.startswith("--method fem: ffad_3000ft_60fps_3211_delta3.csv records no turbulence")

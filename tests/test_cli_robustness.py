@@ -519,7 +519,7 @@ def test_null_directions_of_a_singular_information_matrix():
     """Columns 2 and 3 of the sensitivity matrix equal: one null direction, (0, +-0.71, -+0.71)."""
     import numpy as np
 
-    from ffad_opt.identify.statistics import null_directions
+    from ffad_opt.identify.core.statistics import null_directions
 
     rng = np.random.default_rng(3)
     S = rng.standard_normal((50, 3))
@@ -556,7 +556,7 @@ def test_reproduce_json_and_markdown_refused(capsys):
 def test_identify_problem_file_given_as_data(capsys):
     """Review K: ``identify problems/hfb320/oem.toml`` read the TOML as a CSV log and said
     "unknown column '[problem]'"; it now names --problem."""
-    from ffad_opt.identify.problem import problems_dir
+    from ffad_opt.identify.problem_files.problem import problems_dir
 
     toml = str(Path(problems_dir()) / "hfb320" / "oem.toml")
     code, out, err = run(capsys, ["identify", toml, "--free", "CL_alpha"])

@@ -2,7 +2,7 @@
 parameters held fixed, and the considered share of a flutter interval.
 
 Oracles:
-* ``D = d theta_hat / d c`` (:func:`ffad_opt.identify.consider.consider_sensitivity`, one
+* ``D = d theta_hat / d c`` (:func:`ffad_opt.identify.models.aeroelastic.consider.consider_sensitivity`, one
   information matrix at the estimate) against central differences of the estimate made again
   with ``c`` moved by +-0.2 prior sd (a calm 2-log output-error campaign, converged to 1e-9:
   the re-estimates are exact to far below the tolerance).  Tolerance 3 % of the column for a
@@ -75,7 +75,7 @@ def test_prior_in_a_parameter_entry(tmp_path):
 def ident():
     from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_vehicle
     from ffad_opt.flightlog import FlightLog, parse_column
-    from ffad_opt.identify.ffad_problem import identify_ffad_logs
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
 
     spec = CampaignSpec(seed=3, speeds_kt=(36.0, 43.0), duration_s=10.0, turbulence_sigma_fps=0.0)
     logs = []
@@ -94,8 +94,8 @@ def ident():
 
 
 def test_consider_sensitivity_matches_re_estimation(ident):
-    from ffad_opt.identify.consider import consider_sensitivity
-    from ffad_opt.identify.ffad_problem import identify_ffad_logs
+    from ffad_opt.identify.models.aeroelastic.consider import consider_sensitivity
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
 
     logs, base, sims, res = ident
     cs = consider_sensitivity(res, logs, base, FREE, CONS, {}, sims)
@@ -119,7 +119,7 @@ def test_considered_variance_matches_monte_carlo_over_the_priors(ident):
     from ffad_opt.flutter import FlutterSolver
     from ffad_opt.eom import build_model
     from ffad_opt.flutter.sensitivity import BoundarySensitivity, ResolveProblem, resolve_points
-    from ffad_opt.identify.consider import consider_sensitivity
+    from ffad_opt.identify.models.aeroelastic.consider import consider_sensitivity
     from ffad_opt.units import FPS_TO_KT
 
     logs, base, sims, res = ident

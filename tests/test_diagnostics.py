@@ -9,7 +9,7 @@ import pytest
 from scipy import stats
 
 from ffad_opt.errors import InputError
-from ffad_opt.identify.diagnostics import (
+from ffad_opt.identify.core.diagnostics import (
     autocorrelation, bartlett_bandwidth, correction_warning, cross_correlation, ljung_box,
     residual_diagnostics, sandwich_covariance,
 )
@@ -260,7 +260,7 @@ def test_weighted_estimator_covariance_exceeds_the_cramer_rao_bound():
     same sensitivity and noise, weights 1 and 10: var = (1 + 100)/(1 + 10)^2 / (N s^2/r) per
     the closed form, i.e. a standard error sqrt(2 * 101/121) = 1.292x the Cramer-Rao one
     (to the sampling error of R on 20000 white samples, 2 %)."""
-    from ffad_opt.identify.diagnostics import weighted_sandwich
+    from ffad_opt.identify.core.diagnostics import weighted_sandwich
 
     rng = np.random.default_rng(3)
     n = 20000

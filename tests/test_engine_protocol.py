@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 from ffad_opt.errors import IdentificationError, InputError
-from ffad_opt.identify.engine import estimate, estimate_problem, multistart_problem
+from ffad_opt.identify.core.engine import estimate, estimate_problem, multistart_problem
 from ffad_opt.identify.methods import METHODS, parse_method, run_method
-from ffad_opt.identify.oeproblem import setup
-from ffad_opt.identify.protocol import EstimationProblem
-from ffad_opt.identify.segments import Segment, build_segmented
-from ffad_opt.identify.simulator import build_simulator
+from ffad_opt.identify.core.oeproblem import setup
+from ffad_opt.identify.core.protocol import EstimationProblem
+from ffad_opt.identify.core.segments import Segment, build_segmented
+from ffad_opt.identify.core.simulator import build_simulator
 
 from test_segments import FREE, TRUE, multistep, short_period
 
@@ -125,7 +125,7 @@ def test_a_method_without_its_runner_is_a_one_line_error(model, two_segments, mo
     with pytest.raises(IdentificationError, match=r"method 'stabilized' is not available yet "
                                                   r"\(ffad_opt\.identify\.no_such_module\.run_stabilized"):
         run_method("stabilized", base)
-    monkeypatch.setitem(methods.RUNNERS, "stabilized", ("ffad_opt.identify.engine", "no_such_runner"))
+    monkeypatch.setitem(methods.RUNNERS, "stabilized", ("ffad_opt.identify.core.engine", "no_such_runner"))
     with pytest.raises(IdentificationError, match="not available yet"):
         run_method("stabilized", base)
 

@@ -61,16 +61,16 @@ def test_fem_history_is_one_table_with_the_quoted_change(capsys):
 @needs_hfb
 @pytest.mark.parametrize("freeze_at, after", [(5, 4), (12, 11)])
 def test_frozen_r_relaxation_is_not_plain_converged(capsys, monkeypatch, freeze_at, after):
-    from ffad_opt.identify.filter_relaxation import FilterRelaxation
+    from ffad_opt.identify.methods.filter_error.relaxation import Relaxation
 
-    orig = FilterRelaxation.relax
+    orig = Relaxation.relax
 
     def relax(self, theta, r):   # the divergence guard firing at relax call `freeze_at`
         if self.relax_calls + 1 == freeze_at:
             self._state["frozen"] = freeze_at
         return orig(self, theta, r)
 
-    monkeypatch.setattr(FilterRelaxation, "relax", relax)
+    monkeypatch.setattr(Relaxation, "relax", relax)
     code, out, err = _run(capsys, "--json")
     assert code == 0, err
     d = json.loads(out)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from ffad_opt.flightlog import FlightLog, read_log
-from ffad_opt.identify.ffad import ffad_model, log_data
+from ffad_opt.identify.models.aeroelastic.family import ffad_model, log_data
 from ffad_opt.vehicle import load_vehicle
 
 LOG = Path(__file__).resolve().parents[1] / "data" / "flighttest" / "ffad_3000ft_60fps_3211_delta3.csv"

@@ -17,13 +17,13 @@ import pytest
 import scipy.linalg as sla
 
 from ffad_opt.errors import IdentificationError, InputError
-from ffad_opt.identify.diagnostics import residual_diagnostics
-from ffad_opt.identify.engine import estimate
-from ffad_opt.identify.filter_error import estimate_fem, fem_setup, noise_name
-from ffad_opt.identify.filter_recursion import build_filter_record
-from ffad_opt.identify.records import read_asc, read_unstable_asc
-from ffad_opt.identify.reference_cases import HFB320_X0 as BOOK_X0
-from ffad_opt.identify.reference_cases import UNSTABLE_S, reference_model
+from ffad_opt.identify.core.diagnostics import residual_diagnostics
+from ffad_opt.identify.core.engine import estimate
+from ffad_opt.identify.methods.filter_error.estimate import estimate_fem, fem_setup, noise_name
+from ffad_opt.identify.methods.filter_error.recursion import build_filter_record
+from ffad_opt.identify.problem_files.records import read_asc, read_unstable_asc
+from ffad_opt.identify.models.reference_cases import HFB320_X0 as BOOK_X0
+from ffad_opt.identify.models.reference_cases import UNSTABLE_S, reference_model
 
 
 def hfb320_model():
@@ -36,10 +36,10 @@ def unstable_aircraft_model():
 
 PARAMS, BOOK_START = hfb320_model().params, dict(hfb320_model().defaults)
 UNSTABLE_START, UNSTABLE_U0 = dict(unstable_aircraft_model().defaults), unstable_aircraft_model().constants["u0"]
-from ffad_opt.identify.riccati import gain_derivatives, steady_state_gain
-from ffad_opt.identify.sensitivity import rk4_step
-from ffad_opt.identify.simulator import build_simulator
-from ffad_opt.identify.stabilized import estimate_stabilized, gain_matrix, stabilized_simulator
+from ffad_opt.identify.methods.filter_error.riccati import gain_derivatives, steady_state_gain
+from ffad_opt.identify.core.sensitivity import rk4_step
+from ffad_opt.identify.core.simulator import build_simulator
+from ffad_opt.identify.methods.stabilized.estimate import estimate_stabilized, gain_matrix, stabilized_simulator
 
 
 def _shared() -> Path:
@@ -290,11 +290,11 @@ def test_frozen_relaxation_warning_survives_the_final_restoration(monkeypatch):
     that R was frozen must still be in the result (it was dropped: finish rebuilds the
     warnings from the statistics only).  Frozen and a moving restoration are forced by
     patching, on a 2-iteration HFB-320 run (~0.5 s)."""
-    from ffad_opt.identify.filter_problem import FilterProblem
-    from ffad_opt.identify.filter_relaxation import FilterRelaxation
+    from ffad_opt.identify.methods.filter_error.problem import FilterProblem
+    from ffad_opt.identify.methods.filter_error.relaxation import Relaxation
 
     rec, m = read_asc(HFB), hfb320_model()
-    monkeypatch.setattr(FilterRelaxation, "frozen", property(lambda self: 2))
+    monkeypatch.setattr(Relaxation, "frozen", property(lambda self: 2))
     monkeypatch.setattr(FilterProblem, "restore", lambda self, th, M=None, **kw: np.asarray(th, float) * (1 + 1e-9))
     res = estimate_fem(m, rec.t, rec.u, rec.y, PARAMS, NOISE, BOOK_START, x0=BOOK_X0, max_iter=2)
     assert any(w.startswith("the R relaxation diverged") for w in res.warnings), res.warnings
@@ -457,7 +457,7 @@ def test_gain_matrix_forms():
 def test_hfb320_fem_problem_file_is_the_direct_setup(hfb):
     """problems/hfb320/fem.toml (TC4-FEM: README start values, all 15 free) runs the same
     estimate as the direct call with the book's tolerance (1e-9 relative)."""
-    from ffad_opt.identify.problem import load_problem, run_problem
+    from ffad_opt.identify.problem_files.problem import load_problem, run_problem
 
     rec, m, prob, _, _ = hfb
     spec = load_problem("hfb320/fem")
@@ -474,7 +474,7 @@ def test_unstable_aircraft_problem_file_runs_stabilized_and_fem(uac):
     TC9's S) and fem ([fem] F11 = F22 = 5e-6 fixed) gives the direct estimates."""
     import dataclasses
 
-    from ffad_opt.identify.problem import load_problem, run_problem
+    from ffad_opt.identify.problem_files.problem import load_problem, run_problem
 
     rec, m, start, fixed = uac
     spec = load_problem("fvsysid/unstable-aircraft")
@@ -489,9 +489,9 @@ def test_unstable_aircraft_problem_file_runs_stabilized_and_fem(uac):
 
 
 def test_method_tables_are_checked():
-    from ffad_opt.identify.filter_error import run_fem
-    from ffad_opt.identify.oeproblem import setup
-    from ffad_opt.identify.stabilized import run_stabilized
+    from ffad_opt.identify.methods.filter_error.estimate import run_fem
+    from ffad_opt.identify.core.oeproblem import setup
+    from ffad_opt.identify.methods.stabilized.estimate import run_stabilized
 
     m = hfb320_model()
     t, u = _hfb_inputs(50)
@@ -514,7 +514,7 @@ def test_method_tables_are_checked():
 
 
 # --------------------------------------------------------------------------------------------
-# the FFAD (identify/ffad.py model, turbulence as process noise)
+# the FFAD (identify/models/aeroelastic/family.py model, turbulence as process noise)
 # --------------------------------------------------------------------------------------------
 def test_fem_serves_the_ffad_with_process_noise():
     """A 6 s FFAD record (the committed 3-2-1-1 log's inputs and trim, 5 RK4 substeps per
@@ -522,9 +522,9 @@ def test_fem_serves_the_ffad_with_process_noise():
     0.05) plus the logs' sensor noise: filter error recovers CL_alpha, Cm_alpha, Cm_q within 3
     sigma and F22, F44 within 25 %; F33 (theta_dot = q is kinematic) ends at its bound 0."""
     from ffad_opt.flightlog import read_log
-    from ffad_opt.identify.ffad import identify_log
-    from ffad_opt.identify.filter_error import run_fem
-    from ffad_opt.identify.oeproblem import setup as oe_setup
+    from ffad_opt.identify.models.aeroelastic.family import identify_log
+    from ffad_opt.identify.methods.filter_error.estimate import run_fem
+    from ffad_opt.identify.core.oeproblem import setup as oe_setup
 
     root = Path(__file__).resolve().parents[1]
     free = ("CL_alpha", "Cm_alpha", "Cm_q")

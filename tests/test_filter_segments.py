@@ -1,4 +1,4 @@
-"""Filter error over several records (``identify/filter_segments.py``) and for several FFAD
+"""Filter error over several records (``identify/methods/filter_error/segments.py``) and for several FFAD
 logs (``identify_ffad_logs(method="fem")``, ``ffad-opt identify A B --method fem``).
 
 Oracles: the exact innovation sensitivities of the segmented problem (common parameters,
@@ -17,7 +17,7 @@ import pytest
 
 from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_vehicle
 from ffad_opt.flightlog import read_log
-from ffad_opt.identify.ffad_problem import identify_ffad_logs
+from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
 
 FREE = ("C_Q1_alpha", "zeta1", "omega1")
 
@@ -38,7 +38,7 @@ def _logs(tmp_path, duration_s, speeds=(36.0, 43.0), seed=3, turbulence=1.0, sid
 def test_segmented_fem_sensitivities_are_exact(tmp_path, ffad, gust):
     """Both gust forms; the Dryden one's time constant L_w(h)/V and noise gain sqrt(2V/L_w) move
     with the airspeed and altitude states, and its x0_theta enters the equilibrium."""
-    from ffad_opt.identify.filter_segments import segmented_filter_problem
+    from ffad_opt.identify.methods.filter_error.segments import segmented_filter_problem
 
     _, paths = _logs(tmp_path, 2.0)
     ident = identify_ffad_logs([read_log(p) for p in paths], ffad.vehicle, free=FREE, method="fem",
@@ -111,7 +111,7 @@ def test_cli_fem_on_several_ffad_logs(tmp_path, capfd):
 
 
 def test_fem_warning_does_not_recommend_fem():
-    from ffad_opt.identify.diagnostics import correction_warning
+    from ffad_opt.identify.core.diagnostics import correction_warning
 
     f = np.array([2.0, 1.0])
     assert "consider --method fem" in correction_warning(["a", "b"], f)

@@ -32,7 +32,7 @@ from ffad_opt.flutter import FlutterSolver
 from ffad_opt.flutter.sensitivity import BoundarySensitivity
 from ffad_opt.flutter.uncertainty import (draw_parameters, monte_carlo, read_identified, uncertain_boundary)
 from ffad_opt.flutter.sensitivity import ResolveProblem
-from ffad_opt.identify.consider import considered_names
+from ffad_opt.identify.core.consider import considered_names
 from ffad_opt.units import FPS_TO_KT
 
 H = 3000.0

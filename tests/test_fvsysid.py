@@ -15,14 +15,14 @@ import numpy as np
 import pytest
 
 from ffad_opt.errors import FlightLogError, InputError
-from ffad_opt.identify.engine import estimate
-from ffad_opt.identify.records import Signal, extract_signals, read_mat, read_unstable_asc, signal_from_spec
-from ffad_opt.identify.reference_cases import DEG, UNSTABLE_TRUTH, closed_loop_record, reference_model
-from ffad_opt.identify.multiple_shooting import estimate_multiple_shooting, run_multiple_shooting
-from ffad_opt.identify.oeproblem import setup, start_vector
-from ffad_opt.identify.segments import Segment, build_segmented
-from ffad_opt.identify.simulator import build_simulator
-from ffad_opt.identify.stability import eigenvalues, root_check, stability_warnings
+from ffad_opt.identify.core.engine import estimate
+from ffad_opt.identify.problem_files.records import Signal, extract_signals, read_mat, read_unstable_asc, signal_from_spec
+from ffad_opt.identify.models.reference_cases import DEG, UNSTABLE_TRUTH, closed_loop_record, reference_model
+from ffad_opt.identify.methods.multiple_shooting.estimate import estimate_multiple_shooting, run_multiple_shooting
+from ffad_opt.identify.core.oeproblem import setup, start_vector
+from ffad_opt.identify.core.segments import Segment, build_segmented
+from ffad_opt.identify.core.simulator import build_simulator
+from ffad_opt.identify.core.stability import eigenvalues, root_check, stability_warnings
 
 # the README's parameter tables (the models are the data files problems/models/*.toml; these
 # literals check those files against the README)
@@ -54,7 +54,7 @@ def attas_lateral_pr_model():
 
 def unstable_aircraft_model(u0=None):
     return reference_model("unstable-aircraft", None if u0 is None else {"u0": u0})
-from ffad_opt.identify.statistics import normal_equations
+from ffad_opt.identify.core.statistics import normal_equations
 
 
 def _shared() -> Path:
@@ -166,7 +166,7 @@ Mde = -18.0
 
 
 def test_problem_file_mat_format(tmp_path):
-    from ffad_opt.identify.problem import load_problem, load_problem_data
+    from ffad_opt.identify.problem_files.problem import load_problem, load_problem_data
 
     rng = np.random.default_rng(0)
     _, data = _mat(tmp_path, "rec", "rec", rng.normal(size=(40, 6)))
@@ -418,7 +418,7 @@ def test_problem_stability_warnings_one_and_several_segments(closed_loop):
     """The problem-level check gives the same warnings for the one-record problem and for a
     two-segment problem made of the record twice (worst over segments, no duplicates), and
     none for a stable model (det A > 0, trace A < 0)."""
-    from ffad_opt.identify.stability import problem_stability_warnings
+    from ffad_opt.identify.core.stability import problem_stability_warnings
 
     model, prob = closed_loop
     th = start_vector(prob, UNSTABLE_START)
@@ -461,12 +461,12 @@ def _segments(names, outputs, x0):
 def _multistart(prob, start, n=3, spread=0.3, seed=0, **kw):
     """The run from ``start`` and ``n`` runs from starts with every estimated quantity scaled
     by a factor from [1 - spread, 1 + spread]."""
-    from ffad_opt.identify.engine import multistart_problem
+    from ffad_opt.identify.core.engine import multistart_problem
 
     th = prob.start_vector(start)
     boxes = {nm: tuple(sorted((v * (1 - spread), v * (1 + spread)))) for nm, v in zip(prob.names, th)}
     ms = multistart_problem(prob, boxes, n=n, seed=seed, start=start, cost_rtol=1e-6, **kw)
-    from ffad_opt.identify.engine import estimate_problem
+    from ffad_opt.identify.core.engine import estimate_problem
 
     return estimate_problem(prob, start, **kw), ms
 
@@ -533,7 +533,7 @@ PROBLEMS = ROOT / "problems" / "fvsysid"
 def test_problem_files_reproduce_the_direct_set_up(name, n_free, cost):
     """Each problem file runs (oem) to the det(R) of the direct set-up of the tests above
     (5 digits); the parameter names are the README's."""
-    from ffad_opt.identify.problem import load_problem, run_problem
+    from ffad_opt.identify.problem_files.problem import load_problem, run_problem
 
     spec = load_problem(PROBLEMS / f"{name}.toml")
     assert len(spec.free) == n_free

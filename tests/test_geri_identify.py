@@ -82,8 +82,8 @@ def _simulate_record(tmp_path: Path, truth: dict, seed: int, noise_frac=0.05) ->
     filters at ``truth``, plus white noise of ``noise_frac`` of each output's RMS."""
     import pandas as pd
 
-    from ffad_opt.identify.problem import load_problem
-    from ffad_opt.identify.vehicle_linear import identify_linear
+    from ffad_opt.identify.problem_files.problem import load_problem
+    from ffad_opt.identify.models.aeroelastic.linear import identify_linear
     from ffad_opt.vehicle import load_vehicle
 
     raw = pd.read_csv(RAW)
@@ -105,7 +105,7 @@ def _simulate_record(tmp_path: Path, truth: dict, seed: int, noise_frac=0.05) ->
     p = prob.p_base.copy()
     for k, v in truth.items():
         p[li.model.params.index(k)] = v
-    from ffad_opt.identify.linear_simulator import build_linear_simulator
+    from ffad_opt.identify.core.linear_simulator import build_linear_simulator
 
     sim = build_linear_simulator(li.model, li.abcd, DT, n, (), 0, li.delays)
     Y = sim.simulate(np.zeros(li.model.nx), prob.U, p)
@@ -182,7 +182,7 @@ def test_real_record_fit_table(capsys):
 def test_fit_quality_values():
     """R^2 and Theil U against hand values: z = [1, 2, 3], y = [1, 2, 4]: SSE 1, SST 2 -> R^2 0.5;
     U = sqrt(1/3) / (sqrt(14/3) + sqrt(21/3))."""
-    from ffad_opt.identify.fit_quality import r_squared, theil_u
+    from ffad_opt.identify.core.fit_quality import r_squared, theil_u
 
     assert r_squared([1, 2, 3], [1, 2, 4]) == pytest.approx(0.5, abs=1e-15)
     assert theil_u([1, 2, 3], [1, 2, 4]) == pytest.approx(math.sqrt(1 / 3) / (math.sqrt(14 / 3) + math.sqrt(7)),
@@ -192,7 +192,7 @@ def test_fit_quality_values():
 def test_delayed_input_is_an_exact_shift_and_its_derivative():
     """A delay of two samples shifts a sampled input by two samples (first sample held); the
     derivative with respect to the delay is minus the slope (checked by central differences)."""
-    from ffad_opt.identify.linear_simulator import delayed
+    from ffad_opt.identify.core.linear_simulator import delayed
 
     u = np.sin(np.arange(50) * 0.3)
     v, _ = delayed(u, 0.01, 0.02)
@@ -246,7 +246,7 @@ def test_source_conditioning_reproduces_the_source_conditioned_outputs():
     accelerometers less, docs/geri.md), the amplitude within 2 % (measured ratio 0.999, 0.990)."""
     import pandas as pd
 
-    from ffad_opt.identify.conditioning import condition, parse_conditioning
+    from ffad_opt.identify.problem_files.conditioning import condition, parse_conditioning
 
     raw = pd.read_csv(RAW)
     con = pd.read_csv(GERI / "flight_segment_conditioned.csv")
@@ -269,7 +269,7 @@ def test_source_conditioning_reproduces_the_source_conditioned_outputs():
 ])
 def test_conditioning_bad_tables(table, message):
     from ffad_opt.errors import InputError
-    from ffad_opt.identify.conditioning import parse_conditioning
+    from ffad_opt.identify.problem_files.conditioning import parse_conditioning
 
     with pytest.raises(InputError, match=None) as exc:
         parse_conditioning(table, "p.toml")
@@ -385,8 +385,8 @@ def test_linear_simulator_matches_scipy_lsim():
     two sines from 1 s: agreement to 1e-12 of each output's peak (measured 4e-15)."""
     from scipy import signal
 
-    from ffad_opt.identify.linear_simulator import build_linear_simulator
-    from ffad_opt.identify.vehicle_linear import linear_vehicle_model, timed_linear_model
+    from ffad_opt.identify.core.linear_simulator import build_linear_simulator
+    from ffad_opt.identify.models.aeroelastic.linear import linear_vehicle_model, timed_linear_model
     from ffad_opt.vehicle import load_vehicle
 
     base, _ = linear_vehicle_model(load_vehicle("geri"), 1000.0, 75.45931758530183)

@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from ffad_opt.errors import FlightLogError, IdentificationError, InputError
-from ffad_opt.identify.engine import estimate, evaluate_cost, multistart
-from ffad_opt.identify.oeproblem import setup
-from ffad_opt.identify.equation_error import equation_error_start, regress, robust_estimate
-from ffad_opt.identify.records import read_asc
-from ffad_opt.identify.reference_cases import HFB320_X0 as BOOK_X0
-from ffad_opt.identify.reference_cases import reference_model
+from ffad_opt.identify.core.engine import estimate, evaluate_cost, multistart
+from ffad_opt.identify.core.oeproblem import setup
+from ffad_opt.identify.methods.equation_error.estimate import equation_error_start, regress, robust_estimate
+from ffad_opt.identify.problem_files.records import read_asc
+from ffad_opt.identify.models.reference_cases import HFB320_X0 as BOOK_X0
+from ffad_opt.identify.models.reference_cases import reference_model
 
 # the book's test case 4 as printed (the model is the data file problems/models/hfb320.toml;
 # these literals check that file against the book)
@@ -33,8 +33,8 @@ BOOK_START = {"CD0": 0.00567516, "CDV": 0.00772612, "CDalpha": 0.674256, "CL0": 
 
 def hfb320_model(constants=None):
     return reference_model("hfb320", constants)
-from ffad_opt.identify.simulator import build_simulator
-from ffad_opt.identify.problem import load_problem, problems_dir, run_problem
+from ffad_opt.identify.core.simulator import build_simulator
+from ffad_opt.identify.problem_files.problem import load_problem, problems_dir, run_problem
 
 
 def _shared() -> Path:

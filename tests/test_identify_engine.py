@@ -6,11 +6,11 @@ import numpy as np
 import pytest
 
 from ffad_opt.errors import IdentificationError, InputError
-from ffad_opt.identify.engine import estimate, evaluate_cost, multistart
-from ffad_opt.identify.model import OutputErrorModel, build_model
-from ffad_opt.identify.oeproblem import setup
-from ffad_opt.identify.sensitivity import output_sensitivity, rk4_step, sensitivity_step
-from ffad_opt.identify.simulator import build_simulator
+from ffad_opt.identify.core.engine import estimate, evaluate_cost, multistart
+from ffad_opt.identify.core.model import OutputErrorModel, build_model
+from ffad_opt.identify.core.oeproblem import setup
+from ffad_opt.identify.core.sensitivity import output_sensitivity, rk4_step, sensitivity_step
+from ffad_opt.identify.core.simulator import build_simulator
 
 TRUE = {"k": 4.0, "c": 0.6, "b": 2.0}
 SIGMA = np.array([0.01, 0.02, 0.05])  # noise std of (x, v, a)
@@ -381,7 +381,7 @@ def test_sensitivity_methods_agree(model, method):
 
 
 def test_choose_method_takes_fewest_operations(model):
-    from ffad_opt.identify.sensitivity import choose_sensitivity_method, operation_cost, sensitivity_step as ss
+    from ffad_opt.identify.core.sensitivity import choose_sensitivity_method, operation_cost, sensitivity_step as ss
 
     for compiled in (False, True):
         best = choose_sensitivity_method(model, DT, ("k", "c", "b"), compiled=compiled)
@@ -450,7 +450,7 @@ def test_compiled_row_major_staged_driver_matches(model, data, tmp_path, monkeyp
     forced here for 3-5 columns, odd counts padded) gives the virtual machine's result."""
     import shutil
 
-    import ffad_opt.identify.simulator as mm
+    import ffad_opt.identify.core.simulator as mm
 
     if not (shutil.which("cc") or shutil.which("gcc") or shutil.which("clang")):
         pytest.skip("no C compiler")

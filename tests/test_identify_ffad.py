@@ -1,7 +1,7 @@
 """FFAD output-error identification: recovery of perturbed coefficients from simulated logs,
 the ``ffad-opt identify`` CLI (JSON, plots, bad input), and the HFB-320 path of the command.
 
-The logs are simulated here, independently of :mod:`ffad_opt.identify.ffad`: the nonlinear
+The logs are simulated here, independently of :mod:`ffad_opt.identify.models.aeroelastic.family`: the nonlinear
 FFAD model (:func:`ffad_opt.eom.build_model`) from trim at 3000 ft, 60 ft/s, integrated with a
 fine fixed-step RK4 (20 steps per 0.02 s sample, inputs interpolated linearly between
 samples), a 3-2-1-1 on delta3, Gaussian sensor noise with a seed.
@@ -23,7 +23,7 @@ from ffad_opt.cli import main
 from ffad_opt.eom import OUTPUT_NAMES, build_model
 from ffad_opt.errors import IdentificationError
 from ffad_opt.flightlog import read_log, write_log
-from ffad_opt.identify.ffad import OUTPUTS, default_substeps, ffad_model, identify_log
+from ffad_opt.identify.models.aeroelastic.family import OUTPUTS, default_substeps, ffad_model, identify_log
 from ffad_opt.trim import Trimmer
 from ffad_opt.vehicle import load_vehicle
 
@@ -122,8 +122,8 @@ def test_model_wraps_all_vehicle_parameters():
 
 def test_sensitivities_match_finite_differences(logs):
     """Forward sensitivities (incl. the equilibrium initial state's dx0/dtheta) are exact."""
-    from ffad_opt.identify.oeproblem import setup
-    from ffad_opt.identify.ffad import build_ffad_simulator, log_data
+    from ffad_opt.identify.core.oeproblem import setup
+    from ffad_opt.identify.models.aeroelastic.family import build_ffad_simulator, log_data
 
     v = load_vehicle("ffad")
     d = log_data(read_log(logs[0][0]).window(0.0, 4.0), v)

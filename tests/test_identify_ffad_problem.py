@@ -1,12 +1,12 @@
-"""The FFAD identification-problem assembly (identify/ffad_problem.py) that `ffad-opt identify`
+"""The FFAD identification-problem assembly (identify/models/aeroelastic/problem.py) that `ffad-opt identify`
 calls: free set, start values, bounds, dropped outputs and estimated initial states."""
 from pathlib import Path
 
 import pytest
 
 from ffad_opt.errors import IdentificationError
-from ffad_opt.identify.ffad_problem import DEFAULT_FREE, assemble_ffad_problem, use_jit
-from ffad_opt.identify.problem import load_problem
+from ffad_opt.identify.models.aeroelastic.problem import DEFAULT_FREE, assemble_ffad_problem, use_jit
+from ffad_opt.identify.problem_files.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 SPEC = load_problem(ROOT / "problems" / "ffad-identify.toml")
@@ -73,7 +73,7 @@ def test_several_logs_recover_modal_frequency_damping_and_table5_coefficient(ffa
     estimator's spread), and joining the logs must shrink every error below the first log's."""
     import numpy as np
 
-    from ffad_opt.identify.ffad_problem import identify_ffad_logs, parameter_units
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs, parameter_units
     from ffad_opt.simulate import simulate
     from ffad_opt.units import KT_TO_FPS
 
@@ -110,7 +110,7 @@ def test_several_logs_refuse_bad_input(ffad):
     import numpy as np
 
     from ffad_opt.flightlog import FlightLog
-    from ffad_opt.identify.ffad_problem import identify_ffad_logs
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
 
     t = np.arange(200) * 0.02
     ch = {"airspeed": np.full(200, 67.5), "alpha": np.full(200, 0.05), "q": np.zeros(200),

@@ -2,8 +2,8 @@
 
 * the uncompiled whole-record evaluators run in ``mapaccum`` chunks (state and sensitivities
   carried across chunk boundaries) and give exactly the single-call result;
-* ``--substeps`` beyond :data:`~ffad_opt.identify.sensitivity.MAX_SUBSTEPS` and a problem
-  beyond :data:`~ffad_opt.identify.engine.MAX_SENSITIVITY_VALUES` are refused with one line
+* ``--substeps`` beyond :data:`~ffad_opt.identify.core.sensitivity.MAX_SUBSTEPS` and a problem
+  beyond :data:`~ffad_opt.identify.core.engine.MAX_SENSITIVITY_VALUES` are refused with one line
   naming the limit and the way round;
 * ``identify --start-s/--end-s`` gives the same estimate as a log cut beforehand, and
   ``--decimate K`` the same as a log of every K-th sample.
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from ffad_opt.flightlog import read_log
-from ffad_opt.identify import simulator as simmod
-from ffad_opt.identify.ffad import build_ffad_simulator, ffad_model
+from ffad_opt.identify.core import simulator as simmod
+from ffad_opt.identify.models.aeroelastic.family import build_ffad_simulator, ffad_model
 
 LOG = "data/flighttest/ffad_3000ft_60fps_3211_delta3.csv"
 
@@ -31,7 +31,7 @@ def model():
 def record():
     from pathlib import Path
 
-    from ffad_opt.identify.ffad import log_data
+    from ffad_opt.identify.models.aeroelastic.family import log_data
     from ffad_opt.vehicle import load_vehicle
 
     root = Path(__file__).resolve().parents[1]
@@ -73,7 +73,7 @@ def _identify(argv, capsys):
 
 def test_substeps_beyond_the_maximum_refused(capsys, model):
     from ffad_opt.errors import InputError
-    from ffad_opt.identify.sensitivity import MAX_SUBSTEPS
+    from ffad_opt.identify.core.sensitivity import MAX_SUBSTEPS
 
     rc, out, err = _identify([str(ROOT_LOG), "--substeps", "100000000"], capsys)
     assert rc == 2 and out == ""
@@ -86,7 +86,7 @@ def test_substeps_beyond_the_maximum_refused(capsys, model):
 def test_problem_beyond_the_size_limit_refused_with_the_way_round(capsys, monkeypatch):
     """A limit of 500 samples for this problem (6 outputs x 7 estimated): the 1001-sample log
     is refused in one line naming the limit and the ways round; a 500-sample window runs."""
-    from ffad_opt.identify import engine
+    from ffad_opt.identify.core import engine
 
     monkeypatch.setattr(engine, "MAX_SENSITIVITY_VALUES", 500 * 6 * 7)
     rc, out, err = _identify([str(ROOT_LOG)], capsys)

@@ -44,7 +44,7 @@ def test_identification_model_uses_the_vehicle_imu():
     """identify's FFAD-family model maps the log channels theta, q to the vehicle's IMU outputs."""
     import casadi as ca
 
-    from ffad_opt.identify.ffad import ffad_model
+    from ffad_opt.identify.models.aeroelastic.family import ffad_model
 
     veh = load_vehicle("geri")
     m = ffad_model(veh, outputs=("theta", "q"))

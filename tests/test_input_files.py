@@ -64,11 +64,11 @@ Mde = {{ start = -3.0 }}
 
 def signals(n: int, amp: float, seed: int) -> np.ndarray:
     """Columns time, delta_e, alpha, q of the ATTAS short-period model with TRUE (3-2-1-1, noise)."""
-    from ffad_opt.identify.reference_cases import reference_model
+    from ffad_opt.identify.models.reference_cases import reference_model
 
     def attas_short_period_model():
         return reference_model("attas-short-period")
-    from ffad_opt.identify.simulator import build_simulator
+    from ffad_opt.identify.core.simulator import build_simulator
 
     model = attas_short_period_model()
     t = np.arange(n) * DT
@@ -168,7 +168,7 @@ def test_identify_every_segment_record_is_never_overwritten(tmp_path, capsys):
 def test_identify_default_problem_record_is_never_overwritten(tmp_path, capsys):
     """problems/ffad-identify.toml names data/flighttest/ffad_3000ft_60fps_3211_delta3.csv: a hard
     link to it in tmp_path is refused as --residuals-out even when another log is identified."""
-    from ffad_opt.identify.problem import load_problem, problems_dir
+    from ffad_opt.identify.problem_files.problem import load_problem, problems_dir
 
     named = load_problem(Path(problems_dir()) / "ffad-identify.toml").record_paths()
     assert [p.resolve() for p in named] == [LOG.resolve()]
@@ -182,7 +182,7 @@ def test_identify_default_problem_record_is_never_overwritten(tmp_path, capsys):
 
 def test_record_paths_skip_a_missing_shared_directory(tmp_path, monkeypatch):
     """data.root = "shared" without a shared directory: no path (the run names the problem), no error."""
-    from ffad_opt.identify.problem import load_problem
+    from ffad_opt.identify.problem_files.problem import load_problem
 
     p = problem(tmp_path)
     p.write_text(p.read_text().replace('root = "problem"', 'root = "shared"'))
@@ -194,7 +194,7 @@ def test_record_paths_skip_a_missing_shared_directory(tmp_path, monkeypatch):
     p2 = alone / "p.toml"
     shutil.copyfile(p, p2)
     spec = load_problem(p2)
-    from ffad_opt.identify import problem as pm
+    from ffad_opt.identify.problem_files import problem as pm
 
     monkeypatch.setattr(pm, "shared_dir", lambda near=None: None)
     assert spec.record_paths() == ()
@@ -289,8 +289,8 @@ def test_check_distinct_data_mat_variables(tmp_path):
     """One .mat file, two variables: different data (legitimate); the same variable twice: refused."""
     import scipy.io as sio
 
-    from ffad_opt.identify.problem import load_problem
-    from ffad_opt.identify.problem_segments import check_distinct_data
+    from ffad_opt.identify.problem_files.problem import load_problem
+    from ffad_opt.identify.problem_files.segments import check_distinct_data
 
     sio.savemat(tmp_path / "two.mat", {"e1": signals(100, 0.02, 1), "e2": signals(100, 0.03, 2)})
     seg = '[[segments]]\nname = "{}"\nfile = "two.mat"\nvariable = "{}"\n'

@@ -24,9 +24,9 @@ import numpy as np
 import pytest
 
 from ffad_opt.cli import main
-from ffad_opt.identify.model import build_model
-from ffad_opt.identify.model_file import load_model_file
-from ffad_opt.identify.problem import load_problem
+from ffad_opt.identify.core.model import build_model
+from ffad_opt.identify.problem_files.model_file import load_model_file
+from ffad_opt.identify.problem_files.problem import load_problem
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "problems" / "examples" / "lateral-nonlinear.toml"
@@ -179,8 +179,8 @@ def test_lateral_model_file_recovers_its_parameters(lateral, method, capsys):
 def test_compiled_simulator_on_a_model_file(lateral):
     """The C-compiled record drivers (jit) on the file's model give the estimates of CasADi's
     virtual machine (same arithmetic up to the compiler's rounding: 1e-9 relative)."""
-    from ffad_opt.identify.problem import run_problem
-    from ffad_opt.identify.simulator import build_simulator
+    from ffad_opt.identify.problem_files.problem import run_problem
+    from ffad_opt.identify.core.simulator import build_simulator
 
     notes: list = []
     if not build_simulator(load_problem(lateral).model_definition.build(), 0.02, 50, jit=True, notes=notes).compiled:

@@ -17,10 +17,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ffad_opt.identify.model_registry import GROUP, entry_points, load_plugin
+from ffad_opt.identify.problem_files.model_registry import GROUP, entry_points, load_plugin
 
 PLUGIN_SRC = '''"""A roll-rate model as a plug-in: p_dot = Lp p + Lda delta_a."""
-from ffad_opt.identify.model import build_model
+from ffad_opt.identify.core.model import build_model
 
 
 def build():
@@ -32,7 +32,7 @@ def build():
 
 def test_own_registration_is_the_vehicle_family():
     eps = {ep.name: ep.value for ep in metadata.entry_points(group=GROUP)}
-    assert eps.get("ffad") == "ffad_opt.identify.vehicle_family:VEHICLE_FAMILY"   # pyproject.toml
+    assert eps.get("ffad") == "ffad_opt.identify.models.aeroelastic.plugin:VEHICLE_FAMILY"   # pyproject.toml
     plugin = load_plugin("ffad")
     assert plugin.pipeline == "vehicle" and plugin.name == "ffad"
     assert "ffad" in entry_points()

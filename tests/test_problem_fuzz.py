@@ -68,11 +68,11 @@ tol = 1e-4
 
 
 def _record() -> np.ndarray:
-    from ffad_opt.identify.reference_cases import reference_model
+    from ffad_opt.identify.models.reference_cases import reference_model
 
     def attas_short_period_model():
         return reference_model("attas-short-period")
-    from ffad_opt.identify.simulator import build_simulator
+    from ffad_opt.identify.core.simulator import build_simulator
 
     model = attas_short_period_model()
     n = 300

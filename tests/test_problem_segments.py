@@ -6,14 +6,14 @@ import numpy as np
 import pytest
 
 from ffad_opt.errors import FlightLogError, IdentificationError, InputError
-from ffad_opt.identify.reference_cases import reference_model
+from ffad_opt.identify.models.reference_cases import reference_model
 
 
 def attas_short_period_model():
     return reference_model("attas-short-period")
-from ffad_opt.identify.problem import load_problem, run_problem
-from ffad_opt.identify.problem_options import apply_overrides, identify_problem
-from ffad_opt.identify.simulator import build_simulator
+from ffad_opt.identify.problem_files.problem import load_problem, run_problem
+from ffad_opt.identify.problem_files.options import apply_overrides, identify_problem
+from ffad_opt.identify.core.simulator import build_simulator
 
 TRUE = {"Z0": -0.002, "Zalpha": -0.8, "Zq": 0.02, "Zde": -0.15,
         "M0": 0.05, "Malpha": -3.0, "Mq": -1.2, "Mde": -4.0}
@@ -137,7 +137,7 @@ def test_several_data_files_on_the_command_line_become_segments(files):
     assert ms2 is not None and ms2.best.cost == pytest.approx(res.cost, rel=1e-6)
     with pytest.raises(InputError, match=r"--method: unknown method 'fast'"):
         apply_overrides(spec, model, method="fast")
-    # the filter-error runner (identify/filter_error.py) without a [fem] table: a free
+    # the filter-error runner (identify/methods/filter_error/estimate.py) without a [fem] table: a free
     # process-noise entry for every measured state (alpha, q), started at default_noise
     res3, _, _ = identify_problem(apply_overrides(spec, model, method="fem"), model)
     assert res3.method == "fem" and {"F11", "F22"} <= set(res3.names)

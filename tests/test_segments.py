@@ -6,10 +6,10 @@ import numpy as np
 import pytest
 
 from ffad_opt.errors import IdentificationError, InputError
-from ffad_opt.identify.model import build_model
-from ffad_opt.identify.oeproblem import setup, start_vector
-from ffad_opt.identify.segments import Segment, build_segmented
-from ffad_opt.identify.simulator import build_simulator
+from ffad_opt.identify.core.model import build_model
+from ffad_opt.identify.core.oeproblem import setup, start_vector
+from ffad_opt.identify.core.segments import Segment, build_segmented
+from ffad_opt.identify.core.simulator import build_simulator
 
 # the TC11 short-period structure (README of ../shared/data/fvsysid), with round values
 TRUE = {"Z0": -0.002, "Zalpha": -0.8, "Zq": 0.02, "Zde": -0.15,

@@ -361,7 +361,7 @@ def test_identify_fits_structural_sensors_when_present(tmp_path):
     Cramer-Rao sigma, and the accelerometers halve the standard errors of omega1 and zeta1
     against the same log without them (measured 0.021 vs 0.042 rad/s, 0.00075 vs 0.0015)."""
     from ffad_opt.flightlog import FlightLog
-    from ffad_opt.identify.ffad import identify_log
+    from ffad_opt.identify.models.aeroelastic.family import identify_log
 
     v = load_vehicle("ffad")
     truth = {"omega1": v.params["omega1"] * 0.95, "zeta1": v.params["zeta1"] * 0.7,

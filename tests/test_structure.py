@@ -192,3 +192,71 @@ def test_every_sub_package_has_a_docstring_naming_its_job():
         if len(doc.split()) < 5:
             bare.append(str(init.relative_to(SRC)))
     assert bare == []
+
+
+# --------------------------------------------------------------------------------------------
+# issue 15: identify/ arranged by concept, the old flat module paths kept for one release
+def _moved():
+    from ffad_opt.identify._deprecated import MOVED_MODULES
+
+    return MOVED_MODULES
+
+
+def test_identify_is_arranged_in_its_sub_packages():
+    """Only the package, its private helper and the two name shims stay at the top of identify/."""
+    top = sorted(p.name for p in (SRC / "identify").glob("*.py"))
+    assert top == ["__init__.py", "_deprecated.py", "fvsysid.py", "hfb320.py"]
+    assert {p.name for p in (SRC / "identify").iterdir() if p.is_dir() and (p / "__init__.py").is_file()} == \
+        {"core", "methods", "problem_files", "models"}
+
+
+def test_every_old_path_has_a_new_home_and_no_file():
+    for old, new in _moved().items():
+        assert f"ffad_opt.identify.{new}" in MODS, f"{old} -> {new}: no such module"
+        assert not (SRC / "identify" / f"{old}.py").exists() and not (SRC / "identify" / old).is_dir()
+
+
+def test_old_paths_import_the_new_module_with_a_deprecation_warning():
+    import importlib
+    import sys
+    import warnings
+
+    for old, new in _moved().items():
+        sys.modules.pop(f"ffad_opt.identify.{old}", None)
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            mod = importlib.import_module(f"ffad_opt.identify.{old}")
+        assert mod is importlib.import_module(f"ffad_opt.identify.{new}")
+        msgs = [str(w.message) for w in caught if issubclass(w.category, DeprecationWarning)]
+        assert any(f"ffad_opt.identify.{old} is deprecated" in m and f"use ffad_opt.identify.{new}" in m
+                   for m in msgs), (old, msgs)
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module("ffad_opt.identify.no_such_module")
+
+
+def test_public_names_are_reexported_once_from_the_package():
+    import ffad_opt.identify as ident
+
+    for name, where in ident._EXPORTS.items():
+        assert getattr(ident, name) is getattr(__import__(f"ffad_opt.identify.{where}", fromlist=[name]), name)
+
+
+def test_the_repository_uses_the_new_paths():
+    """No module, test, bench or script of ours imports an old path (only the shim tests above)."""
+    root = SRC.parents[1]
+    old = "|".join(sorted(_moved(), key=len, reverse=True))
+    # import statements and module names in strings (monkeypatch targets, import_module); prose may
+    # still name an old path (the docstrings that explain the shims)
+    pat = re.compile(rf"^\s*(from|import)\s+ffad_opt\.identify\.({old})\b|[\"']ffad_opt\.identify\.({old})\b"
+                     rf"|^\s*from ffad_opt\.identify import .*\b({old})\b")
+    bad = []
+    for d in ("src", "tests", "bench", "scripts"):
+        for f in (root / d).rglob("*.py"):
+            if f.name in ("_deprecated.py", "test_structure.py"):
+                continue
+            for i, line in enumerate(f.read_text(encoding="utf-8").splitlines(), 1):
+                if pat.search(line):
+                    bad.append(f"{f.relative_to(root)}:{i}")
+    pyproject = (root / "pyproject.toml").read_text(encoding="utf-8")
+    assert "ffad_opt.identify.models.aeroelastic.plugin:VEHICLE_FAMILY" in pyproject
+    assert bad == []

@@ -96,8 +96,8 @@ def test_sensitivities_match_central_differences():
     central differences of its own simulation (step 1e-4 relative; agreement 1e-5 of the
     largest sensitivity per channel: FD truncation ~1e-8 and rounding ~1e-7 of it, the altitude
     channel, 3000 ft, limiting)."""
-    from ffad_opt.identify.ffad import build_ffad_simulator, ffad_model, log_data
-    from ffad_opt.identify.ffad_timing import timing_setup, with_timing
+    from ffad_opt.identify.models.aeroelastic.family import build_ffad_simulator, ffad_model, log_data
+    from ffad_opt.identify.models.aeroelastic.timing import timing_setup, with_timing
     from ffad_opt.simulate import simulate
     from ffad_opt.vehicle import SURFACES, load_vehicle
 
@@ -160,7 +160,7 @@ def read_log_from(res, tmp):
 def test_identify_recovers_the_element(element, truth, other):
     """A 10 s multisine log (noise, structural sensors) made with the element recovers it within
     3 Cramer-Rao standard errors, beside C_Q1_alpha, zeta1, omega1 (issue 14)."""
-    from ffad_opt.identify.ffad import identify_log
+    from ffad_opt.identify.models.aeroelastic.family import identify_log
     from ffad_opt.simulate import simulate
 
     res = simulate(3000, 60, "multisine", ("delta2", "delta3", "delta4"), 2.0, 10.0, 50.0, noise=True, seed=7,

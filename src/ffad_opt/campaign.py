@@ -196,7 +196,7 @@ def predict_campaign(spec: CampaignSpec, free=DEFAULT_FREE, confidence: float = 
 
     from ffad_opt.flightlog import read_log
     from ffad_opt.flutter.uncertainty import identified_from_result, uncertain_boundary
-    from ffad_opt.identify.ffad_problem import identify_ffad_logs
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
     from ffad_opt.vehicle import load_vehicle
 
     t0 = time.perf_counter()

@@ -5,7 +5,7 @@ where is flutter, and how sure are we?".  :func:`envelope` answers it for every 
 logs in flight order:
 
 1. **Model-based prediction.**  The free vehicle parameters are estimated jointly from logs
-   1..k (:func:`~ffad_opt.identify.ffad_problem.identify_ffad_logs`: one segment per log, each
+   1..k (:func:`~ffad_opt.identify.models.aeroelastic.problem.identify_ffad_logs`: one segment per log, each
    at its own condition).  The flutter boundary of the identified vehicle is solved at the
    campaign altitude (:class:`~ffad_opt.flutter.FlutterSolver`), and every point gets the
    delta-method interval from the identification covariance (colour-corrected by default)
@@ -83,7 +83,7 @@ class StepPrediction:
     test_points: list = field(default_factory=list)
     identify_s: float = 0.0
     #: the adequacy verdict of the joint identification (``{adequate, tests}``,
-    #: :mod:`ffad_opt.identify.adequacy`); also on every point of ``points``
+    #: :mod:`ffad_opt.identify.core.adequacy`); also on every point of ``points``
     adequacy: dict | None = None
 
     @property
@@ -327,22 +327,22 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     initial altitude of the logs, rounded to 10 ft).  ``covariance``: ``"corrected"``
     (colour-corrected, default) or ``"cramer-rao"``.  ``progress(done, total)`` is called after
     each identification; ``identify_options`` go to
-    :func:`~ffad_opt.identify.ffad_problem.identify_ffad_logs` (``max_iter``, ``tol``, ``outputs``...;
+    :func:`~ffad_opt.identify.models.aeroelastic.problem.identify_ffad_logs` (``max_iter``, ``tol``, ``outputs``...;
     the fitted outputs default to every model output present in all logs).
     ``truth``: the truth vehicle of simulated logs (default: from the logs' JSON sidecars).
     An identification that does not converge is an :class:`InputError` (its estimates are the last
     iterate) unless ``accept_unconverged``; then it is predicted from and noted in ``notes``.
     Every step carries the adequacy verdict of its joint identification
-    (:func:`~ffad_opt.identify.adequacy.ffad_adequacy`; ``stated_noise``: sensor-noise standard
+    (:func:`~ffad_opt.identify.core.adequacy.ffad_adequacy`; ``stated_noise``: sensor-noise standard
     deviations per output in internal units for its rms test, default from the logs' JSON
     sidecars), on the step and on each of its points, and an inadequate step is noted.
     """
     from ffad_opt.flightlog import FlightLog, read_log
     from ffad_opt.flutter.inputs import parse_speed_range
     from ffad_opt.flutter.uncertainty import normal_quantile
-    from ffad_opt.identify.adequacy import ffad_adequacy, sidecar_noise
-    from ffad_opt.identify.consider import consider_sensitivity, considered_names
-    from ffad_opt.identify.ffad_problem import UNCOMMON_NOTE, identify_ffad_logs, parameter_units
+    from ffad_opt.identify.core.adequacy import ffad_adequacy, sidecar_noise
+    from ffad_opt.identify.models.aeroelastic.consider import consider_sensitivity, considered_names
+    from ffad_opt.identify.models.aeroelastic.problem import UNCOMMON_NOTE, identify_ffad_logs, parameter_units
 
     t0 = time.perf_counter()
     normal_quantile(confidence)

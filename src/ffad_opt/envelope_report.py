@@ -79,7 +79,7 @@ def format_envelope(res: EnvelopeResult) -> str:
             lines.append(f"  default model: {de:+.3f}")
     bad = [s for s in res.steps if s.adequate is False]
     if bad:
-        from ffad_opt.identify.adequacy import adequacy_warning
+        from ffad_opt.identify.core.adequacy import adequacy_warning
 
         lines.append("")
         for s in bad:
@@ -167,7 +167,7 @@ def plot_envelope(res: EnvelopeResult, directory, writer=None) -> list:
         ax.legend(fontsize=7)
     bad = [s for s in res.steps if s.adequate is False]
     if bad:
-        from ffad_opt.identify.adequacy import adequacy_warning
+        from ffad_opt.identify.core.adequacy import adequacy_warning
 
         text = _wrap("\n".join(f"warning k = {s.k}: {adequacy_warning(s.adequacy)}" for s in bad), 170)
         fig.text(0.01, 0.005, text, fontsize=7, color="red", va="bottom", ha="left")

@@ -91,9 +91,9 @@ def record_of_problem(path, req: "FRFRequest") -> tuple[Record, str]:
     """The :class:`Record` of a problem file's flight record (``identify --problem``: its columns,
     units and ``[conditioning]``; the model's condition from its ``[reference]``) and the
     reference vehicle's name."""
-    from ffad_opt.identify.conditioning import condition, describe
-    from ffad_opt.identify.problem import load_problem
-    from ffad_opt.identify.problem_data import load_problem_data
+    from ffad_opt.identify.problem_files.conditioning import condition, describe
+    from ffad_opt.identify.problem_files.problem import load_problem
+    from ffad_opt.identify.problem_files.data import load_problem_data
 
     spec = load_problem(path)
     ref = dict(spec.reference)

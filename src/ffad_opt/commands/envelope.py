@@ -163,7 +163,7 @@ def _next_spec(args, vehicle):
 def _design_next(env, vehicle, spec, args):
     from ffad_opt.design.plan import design_input
     from ffad_opt.flutter.uncertainty import identified_from_result
-    from ffad_opt.identify.ffad_noise import GUST_NOISE
+    from ffad_opt.identify.models.aeroelastic.noise import GUST_NOISE
 
     r = env.final.result
     ident = identified_from_result(r, vehicle.name, args.covariance)

@@ -82,7 +82,7 @@ def run(args) -> int:
         raise InputError("give a flight log LOG or --problem P.toml (one of them)")
     spec_vehicle = None
     if args.problem:
-        from ffad_opt.identify.problem import load_problem
+        from ffad_opt.identify.problem_files.problem import load_problem
 
         spec = load_problem(args.problem)
         spec_vehicle = dict(spec.reference).get("vehicle")

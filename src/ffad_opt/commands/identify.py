@@ -3,26 +3,26 @@ parameter estimation from one or several flight records.
 
 Without ``--problem`` (or with a problem file whose model is ``"ffad"``, default
 ``problems/ffad-identify.toml``) LOG is an FFAD CSV flight log (docs/flight-logs.md) and the
-FFAD nonlinear model is fitted (:mod:`ffad_opt.identify.ffad`).  With a problem file for
+FFAD nonlinear model is fitted (:mod:`ffad_opt.identify.models.aeroelastic.family`).  With a problem file for
 another model (``model = "hfb320"``) LOG is that model's record (e.g. the HFB-320 ``.asc``
 file) and the problem file's model, columns and settings are used.
 
 Several DATA files are estimated together (common parameters, each record its own initial
-state and biases, one noise covariance; :mod:`ffad_opt.identify.segments`): FFAD logs each at
+state and biases, one noise covariance; :mod:`ffad_opt.identify.core.segments`): FFAD logs each at
 their own trim condition, or the records of a problem file (one per ``[[segments]]`` entry,
 or one segment per file).  ``--method`` selects the estimation method
 (:mod:`ffad_opt.identify.methods`); every result has Cramer-Rao and colour-corrected
-standard errors and residual diagnostics (:mod:`ffad_opt.identify.diagnostics`);
+standard errors and residual diagnostics (:mod:`ffad_opt.identify.core.diagnostics`);
 ``--residuals-out`` writes time, measured, model and residual per output as CSV.
 
 With a problem file of model ``"vehicle-linear"`` (``problems/geri/*.toml``) the record is fitted
 by the linear model of a family vehicle with its timing elements
-(:mod:`ffad_opt.identify.vehicle_linear`), and the report adds R^2 and Theil's U of the
+(:mod:`ffad_opt.identify.models.aeroelastic.linear`), and the report adds R^2 and Theil's U of the
 simulated output per channel.
 
 Size: ~650 lines, one concept (the identify command): its arguments, the three data paths (FFAD
 logs, problem-file records, vehicle-linear records) and their reports share the option checks and the writer; the
-estimation is in :mod:`ffad_opt.identify`, the report text in :mod:`ffad_opt.identify.report`.
+estimation is in :mod:`ffad_opt.identify`, the report text in :mod:`ffad_opt.identify.core.report`.
 """
 from __future__ import annotations
 
@@ -132,7 +132,7 @@ def _check_args(args):
     if args.decimate is not None and args.decimate < 1:
         raise InputError(f"--decimate must be >= 1, got {args.decimate}")
     if args.substeps is not None:
-        from ffad_opt.identify.sensitivity import check_substeps
+        from ffad_opt.identify.core.sensitivity import check_substeps
 
         check_substeps(args.substeps, "--substeps")
     for opt in ("altitude_ft", "airspeed_fps"):
@@ -163,7 +163,7 @@ def _check_distinct_logs(logs) -> None:
 def _load_spec(args):
     from pathlib import Path
 
-    from ffad_opt.identify.problem import load_problem, problems_dir
+    from ffad_opt.identify.problem_files.problem import load_problem, problems_dir
 
     if args.problem:
         return load_problem(args.problem)
@@ -196,7 +196,7 @@ def _check_identifiable(result) -> None:
     import math
 
     from ffad_opt.errors import IdentificationError
-    from ffad_opt.identify.statistics import null_directions
+    from ffad_opt.identify.core.statistics import null_directions
 
     bad = [n for n, p in result.params.items() if math.isinf(p.stderr) and not p.at_bound]
     if not bad:
@@ -245,12 +245,12 @@ class _NativeStdoutToStderr:
 
 def _vehicle_family(spec) -> bool:
     """True when the model is identified by the vehicle pipeline: no problem file, or a model
-    name registered as a ``pipeline = "vehicle"`` plug-in (``ffad``, ffad_opt.identify.model_registry)."""
+    name registered as a ``pipeline = "vehicle"`` plug-in (``ffad``, ffad_opt.identify.problem_files.model_registry)."""
     if spec is None:
         return True
     if spec.model_definition is not None:
         return False
-    from ffad_opt.identify.model_registry import pipeline_of
+    from ffad_opt.identify.problem_files.model_registry import pipeline_of
 
     return pipeline_of(spec.model) == "vehicle"
 
@@ -278,12 +278,12 @@ def run(args) -> int:
     _check_identifiable(report["result"])
     _emit(args, report, writes)
     r = report["result"]
-    from ffad_opt.identify.stability import STDERR_PREFIXES
+    from ffad_opt.identify.core.stability import STDERR_PREFIXES
 
     for wn in r.warnings:   # unstable-plant warnings also on stderr (issue 7)
         if wn.startswith(STDERR_PREFIXES):
             print(f"ffad-opt identify: warning: {wn}", file=sys.stderr)
-    from ffad_opt.identify.ffad_problem import UNCOMMON_NOTE
+    from ffad_opt.identify.models.aeroelastic.problem import UNCOMMON_NOTE
 
     for nt in report.get("notes") or ():   # a column of the log left unused: also on stderr (issue 16)
         if nt.startswith(UNCOMMON_NOTE) or "throttle_nd (no throttle-to-thrust map)" in nt:
@@ -314,7 +314,7 @@ def _run_ffad_logs(args, spec, logs=None):
     from ffad_opt.commands._common import load
     from ffad_opt.errors import InputError
     from ffad_opt.flightlog import read_log
-    from ffad_opt.identify.ffad_problem import (OUTPUT_UNITS, assemble_ffad_problem, identify_ffad_logs,
+    from ffad_opt.identify.models.aeroelastic.problem import (OUTPUT_UNITS, assemble_ffad_problem, identify_ffad_logs,
                                                 parameter_units)
 
     for opt, bad in (("--altitude-ft", args.altitude_ft), ("--airspeed-fps", args.airspeed_fps),
@@ -357,8 +357,8 @@ def _run_ffad_logs(args, spec, logs=None):
         "initial_state": dict(ident.result.x0),
     }
     if method == "fem":   # which state equations carry process noise, and the unit of each F
-        from ffad_opt.identify.ffad_noise import noise_units
-        from ffad_opt.identify.filter_error import noise_name
+        from ffad_opt.identify.models.aeroelastic.noise import noise_units
+        from ffad_opt.identify.methods.filter_error.estimate import noise_name
 
         states = ident.problem.model.states
         fu = noise_units(states)
@@ -366,11 +366,11 @@ def _run_ffad_logs(args, spec, logs=None):
                                  for i, s_ in enumerate(states) if noise_name(i) in ident.result.names}
         if ident.gust is not None:
             info["gust"] = _gust_info(ident, d0)
-    from ffad_opt.identify.adequacy import ffad_adequacy
+    from ffad_opt.identify.core.adequacy import ffad_adequacy
 
     verdict = ffad_adequacy(ident, _sidecar_noise(args.logs), reference=vehicle.params)
     if getattr(args, "consider", False):
-        from ffad_opt.identify.consider import consider_sensitivity, considered_names
+        from ffad_opt.identify.models.aeroelastic.consider import consider_sensitivity, considered_names
 
         cnames = considered_names(vehicle, prob.free)
         if not cnames:
@@ -389,7 +389,7 @@ def _run_ffad_logs(args, spec, logs=None):
 def _gust_info(ident, data) -> dict:
     """The gust model of a filter-error FFAD fit: its form, sigma_w (Dryden) and per log the
     scale length and time constant at the log's reference condition."""
-    from ffad_opt.identify.ffad_noise import GUST_NOISE
+    from ffad_opt.identify.models.aeroelastic.noise import GUST_NOISE
     from ffad_opt.turbulence import length_scale_w_ft
 
     out = {"model": ident.gust}
@@ -405,7 +405,7 @@ def _gust_info(ident, data) -> dict:
 
 
 def _sidecar_noise(paths) -> dict:
-    from ffad_opt.identify.adequacy import sidecar_noise
+    from ffad_opt.identify.core.adequacy import sidecar_noise
 
     return sidecar_noise(paths)
 
@@ -425,7 +425,7 @@ def _vehicle_record(args, spec, prob) -> dict:
 
 def _read_ffad_log(args, path):
     """The FFAD log, windowed by --start-s/--end-s (log time) and decimated by --decimate
-    (ways under the identification size limit, ffad_opt.identify.engine.MAX_SENSITIVITY_VALUES)."""
+    (ways under the identification size limit, ffad_opt.identify.core.engine.MAX_SENSITIVITY_VALUES)."""
     from ffad_opt.flightlog import read_log
     from ffad_opt.progress import Progress
 
@@ -453,7 +453,7 @@ def _refuse_other_record(path):
 
     p = Path(path)
     if p.suffix.lower() == ".asc":
-        from ffad_opt.identify.records import read_asc
+        from ffad_opt.identify.problem_files.records import read_asc
 
         try:
             rec = read_asc(p)
@@ -470,7 +470,7 @@ def _refuse_other_record(path):
 def _run_ffad(args, spec):
     from ffad_opt.commands._common import load
     from ffad_opt.errors import InputError
-    from ffad_opt.identify.ffad_problem import OUTPUT_UNITS, identify_ffad, parameter_units
+    from ffad_opt.identify.models.aeroelastic.problem import OUTPUT_UNITS, identify_ffad, parameter_units
     from ffad_opt.progress import Progress
 
     if not args.logs:
@@ -515,7 +515,7 @@ def _run_ffad(args, spec):
         # the initial state actually simulated (equilibrium mode: consistent with the estimates)
         "initial_state": dict(zip(res_all.result.x0.keys(), map(float, res_all.x0))),
     }
-    from ffad_opt.identify.adequacy import adequacy
+    from ffad_opt.identify.core.adequacy import adequacy
 
     names = res_all.problem.model.inputs
     surf = [j for j, n in enumerate(names) if n.startswith("delta")]
@@ -530,7 +530,7 @@ def _run_ffad(args, spec):
 # other models (HFB-320, ...): the problem file's own data layout
 # ------------------------------------------------------------------------------------------
 def _run_vehicle_linear(args, spec):
-    """A problem file of model ``vehicle-linear`` (:mod:`ffad_opt.identify.vehicle_linear`): the
+    """A problem file of model ``vehicle-linear`` (:mod:`ffad_opt.identify.models.aeroelastic.linear`): the
     linear model of a vehicle of the family, with its timing elements, from a record such as Geri's."""
     import dataclasses
     from types import SimpleNamespace
@@ -538,8 +538,8 @@ def _run_vehicle_linear(args, spec):
     from ffad_opt import timing as T
     from ffad_opt.errors import InputError
     from ffad_opt.eom import layout_of
-    from ffad_opt.identify.problem_options import apply_overrides
-    from ffad_opt.identify.vehicle_linear import identify_linear, output_units, parse_reference
+    from ffad_opt.identify.problem_files.options import apply_overrides
+    from ffad_opt.identify.models.aeroelastic.linear import identify_linear, output_units, parse_reference
     from ffad_opt.vehicle import load_vehicle
 
     for opt in _FFAD_ONLY + ("multistart",):
@@ -563,7 +563,7 @@ def _run_vehicle_linear(args, spec):
     if len(args.logs) > 1:
         raise InputError("problem model 'vehicle-linear' fits one record; give one DATA file")
     if outputs is not None:
-        from ffad_opt.identify.ffad import check_names
+        from ffad_opt.identify.models.aeroelastic.family import check_names
 
         check_names(outputs, tuple(spec.data.outputs), "output")
         spec = dataclasses.replace(spec, outputs=tuple(outputs),
@@ -584,7 +584,7 @@ def _run_vehicle_linear(args, spec):
     fixed = {n: v for n, v in spec.fixed.items()
              if n in vehicle.params and not math.isnan(v) and v != vehicle.params[n]}
     info["vehicle_record"] = vehicle_record(vehicle, ref.vehicle, [(f"problem {spec.path}", fixed)] if fixed else [])
-    from ffad_opt.identify.ffad_problem import parameter_units
+    from ffad_opt.identify.models.aeroelastic.problem import parameter_units
 
     punits = {**parameter_units(vehicle), **{n: T.unit_of(n) for n in tnames},
               **{p.name: p.unit for p in spec.parameters if p.unit}}
@@ -595,7 +595,7 @@ def _run_vehicle_linear(args, spec):
 
 def _run_generic(args, spec):
     from ffad_opt.errors import InputError
-    from ffad_opt.identify.problem_options import apply_overrides, build_problem_model, identify_problem
+    from ffad_opt.identify.problem_files.options import apply_overrides, build_problem_model, identify_problem
 
     if spec.model == "vehicle-linear":
         return _run_vehicle_linear(args, spec)
@@ -634,19 +634,19 @@ def _run_generic(args, spec):
 
 
 # ------------------------------------------------------------------------------------------
-# output (rendering: ffad_opt.identify.report)
+# output (rendering: ffad_opt.identify.core.report)
 # ------------------------------------------------------------------------------------------
 def _emit(args, report, writes) -> None:
     from ffad_opt.commands._common import print_json
 
     if args.plot:
-        from ffad_opt.identify.plots import write_fit_plots
+        from ffad_opt.identify.core.plots import write_fit_plots
 
         with writes.writing() as w:
             report["plots"] = write_fit_plots(report["result"], report["t"], report["units"], report["title"],
                                               args.plot, writer=w)
     if args.residuals_out:
-        from ffad_opt.identify.diagnostics import residuals_csv
+        from ffad_opt.identify.core.diagnostics import residuals_csv
 
         text = residuals_csv(report["result"], report["t"],
                              {o: u[2] for o, u in report["units"].items()})
@@ -654,7 +654,7 @@ def _emit(args, report, writes) -> None:
             w.add(args.residuals_out, text, "--residuals-out")
         report["residuals_file"] = str(args.residuals_out)
     if args.json:
-        from ffad_opt.identify.report import report_json
+        from ffad_opt.identify.core.report import report_json
 
         d = report_json(report)
         if report.get("plots"):
@@ -663,6 +663,6 @@ def _emit(args, report, writes) -> None:
             d["residuals_file"] = report["residuals_file"]
         print_json(d)
     else:
-        from ffad_opt.identify.report import print_report
+        from ffad_opt.identify.core.report import print_report
 
         print_report(report)

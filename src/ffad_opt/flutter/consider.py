@@ -7,7 +7,7 @@ A point predicted from estimates ``theta_hat`` (covariance ``C``, speed sensitiv
     ``var(V_f) = g_theta' C g_theta  +  sum_j (g_c,j sd_j)^2``,  ``g_c = dV_f/dc (direct) + g_theta' D``
 
 with ``D = d theta_hat / d c`` the consider sensitivity of the estimates
-(:mod:`ffad_opt.identify.consider`) and the direct sensitivities from
+(:mod:`ffad_opt.identify.core.consider`) and the direct sensitivities from
 :mod:`ffad_opt.flutter.sensitivity` (exact implicit-function derivatives).  The first term is
 the estimated part, the sum the considered part (priors independent).  :func:`consider_point`
 applies it to a point dict (``envelope`` and ``flutter-boundary --identified``).
@@ -28,7 +28,7 @@ def consider_point(d: dict, s_theta: dict, s_c, consider, z: float, altitude_ft:
     """Widen the point dict ``d`` (speed, ``speed_ktas_stderr`` of the estimates, their
     sensitivities ``s_theta``: name -> kt per unit) by the considered parameters: ``s_c`` the
     direct flutter-speed (kt) and frequency sensitivities to them (:class:`~.flutter.sensitivity.PointSensitivity`),
-    ``consider`` the :class:`~ffad_opt.identify.consider.ConsiderSensitivity` of the estimates.
+    ``consider`` the :class:`~ffad_opt.identify.core.consider.ConsiderSensitivity` of the estimates.
     ``var = g_theta' C g_theta + sum_j (g_cj sd_j)^2``, ``g_c = direct + g_theta' D``.  The
     point's interval and stderr become the total ones; ``variance`` splits them and names the
     largest contributors; the estimated-only interval stays as ``speed_ktas_interval_estimated``."""

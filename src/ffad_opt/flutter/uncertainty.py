@@ -84,7 +84,7 @@ class IdentifiedParameters:
         """The verdict as every point carries it: the file's, or ``adequate: null`` with a note."""
         if self.adequacy is not None:
             return dict(self.adequacy)
-        from ffad_opt.identify.adequacy import UNKNOWN
+        from ffad_opt.identify.core.adequacy import UNKNOWN
 
         return {"adequate": None, "tests": [], "note": f"{UNKNOWN}: the ID file records no adequacy verdict "
                 "(identify --json writes one for FFAD logs); the interval assumes the model fits"}
@@ -424,7 +424,7 @@ class UncertainBoundary:
 
     def adequacy_line(self) -> str | None:
         """The warning line of the identification's adequacy (None when adequate)."""
-        from ffad_opt.identify.adequacy import adequacy_warning
+        from ffad_opt.identify.core.adequacy import adequacy_warning
 
         line = adequacy_warning(self.identified.adequacy_dict())
         return None if line is None else f"{self.identified.path or 'identification'}: {line}"
@@ -504,7 +504,7 @@ def apply_consider(ub: UncertainBoundary, solver, vehicle) -> None:
     ``consider`` block (``identify --consider``), their direct effect on the flutter points from
     the exact sensitivities.  Without the block ``D`` is taken as 0 (the direct effect only) and
     a note says so.  The Monte Carlo draws, when run, stay those of the estimates' covariance."""
-    from ffad_opt.identify.consider import ConsiderSensitivity, considered_names
+    from ffad_opt.identify.core.consider import ConsiderSensitivity, considered_names
 
     from .consider import consider_point
 

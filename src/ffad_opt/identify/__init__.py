@@ -1,62 +1,62 @@
-"""Output-error parameter estimation (model-generic).
+"""Parameter estimation from flight records (model-generic), arranged by concept.
 
-Modules (one concept each):
+Sub-packages (each ``__init__`` says its job; ``docs/architecture.md`` has a row per module):
 
-* :mod:`.model` -- :class:`OutputErrorModel` and :func:`build_model`
-* :mod:`.sensitivity` -- RK4 step, forward-sensitivity and output-sensitivity builders, the
-  operation-count cost model that chooses the sensitivity formulation
-* :mod:`.native` -- C source generation, the on-disk compile cache, ctypes record drivers
-* :mod:`.simulator` -- :class:`Simulator`, :func:`build_simulator` (whole-record evaluators)
-* :mod:`.oeproblem` -- :class:`OEProblem` and :func:`setup` (data, names, bounds, simulator)
-* :mod:`.engine` -- :func:`estimate` (Gauss-Newton / Levenberg-Marquardt ML), :func:`multistart`
-* :mod:`.statistics` -- residual statistics, normal equations, Cramer-Rao covariance, correlations
-* :mod:`.results` -- :class:`EstimationResult`, :class:`ParameterEstimate`, :class:`MultiStartResult`
-* :mod:`.equation_error` -- regression start values, :func:`robust_estimate`
-* :mod:`.problem` -- problem TOML files: :func:`load_problem`, :func:`run_problem`
-* :mod:`.model_file`, :mod:`.expressions`, :mod:`.model_units` -- models as data: the ``[model]``
-  table (equations as text, translated to CasADi SX over an ``ast`` allow-list, units checked)
-* :mod:`.model_registry`, :mod:`.vehicle_family` -- ``problem.model`` names: model files and the
-  ``ffad_opt.models`` entry-point plug-ins (the aeroelastic vehicle family is one)
-* :mod:`.records`, :mod:`.reference_cases` -- problem-file flight records (columns, .mat, the
-  HFB-320 ``.asc``); the reference cases' initial states, gains and simulated records
-* :mod:`.ffad` -- the FFAD model, its substepped simulator and :func:`identify_log`
-* :mod:`.ffad_problem` -- :func:`identify_ffad`: an FFAD problem from a log, problem file and options
-* :mod:`.problem_options` -- :func:`identify_problem`: a problem file with overrides, other models
-* :mod:`.plots` -- measured-vs-model and residual figures
+* :mod:`.core` -- the estimation core: the model (:class:`OutputErrorModel`), sensitivities,
+  simulators and their compiled drivers, the estimation-problem protocol, the Gauss-Newton /
+  Levenberg-Marquardt engine, statistics, diagnostics, adequacy, results, report and plots
+* :mod:`.methods` -- ``--method`` dispatch (:data:`~.methods.METHODS`, :func:`~.methods.run_method`)
+  and one sub-package per method: ``output_error``, ``filter_error``, ``stabilized``,
+  ``multiple_shooting``, ``equation_error`` (regression start values, :func:`robust_estimate`)
+* :mod:`.problem_files` -- the problem-file reader: ``[problem]`` / ``[model]`` tables, the
+  equation translator, units, records, segments, the ``problem.model`` registry (model files and
+  ``ffad_opt.models`` entry-point plug-ins)
+* :mod:`.models` -- models that need code: the aeroelastic vehicle family (:mod:`.models.aeroelastic`,
+  the plug-in ``ffad``) and the reference cases' numbers
 
-Names are re-exported lazily so that importing this package does not import CasADi.
+The public names below are re-exported here once, lazily (importing this package does not import
+CasADi).  The module paths of the flat layout before issue 15 (``ffad_opt.identify.engine``,
+``ffad_opt.identify.filter_error``, ...) still import for one release, with a
+:class:`DeprecationWarning` naming the new path (:mod:`._deprecated`).
 """
 from __future__ import annotations
 
 import importlib
 
+from ._deprecated import install as _install_moved_module_finder
+
 _EXPORTS = {
-    "OutputErrorModel": "model",
-    "build_model": "model",
-    "build_simulator": "simulator",
-    "Simulator": "simulator",
-    "estimate": "engine",
-    "multistart": "engine",
-    "setup": "oeproblem",
-    "OEProblem": "oeproblem",
-    "evaluate_cost": "engine",
-    "EstimationResult": "results",
-    "ParameterEstimate": "results",
-    "MultiStartResult": "results",
-    "equation_error_start": "equation_error",
-    "robust_estimate": "equation_error",
-    "load_problem": "problem",
-    "run_problem": "problem",
-    "read_asc": "records",
-    "load_model_file": "model_file",
-    "parse_model_table": "model_file",
-    "reference_model": "reference_cases",
-    "ModelPlugin": "model_registry",
-    "identify_log": "ffad",
-    "identify_ffad": "ffad_problem",
-    "assemble_ffad_problem": "ffad_problem",
-    "identify_problem": "problem_options",
+    "OutputErrorModel": "core.model",
+    "build_model": "core.model",
+    "build_simulator": "core.simulator",
+    "Simulator": "core.simulator",
+    "estimate": "core.engine",
+    "multistart": "core.engine",
+    "setup": "core.oeproblem",
+    "OEProblem": "core.oeproblem",
+    "evaluate_cost": "core.engine",
+    "EstimationResult": "core.results",
+    "ParameterEstimate": "core.results",
+    "MultiStartResult": "core.results",
+    "equation_error_start": "methods.equation_error.estimate",
+    "robust_estimate": "methods.equation_error.estimate",
+    "load_problem": "problem_files.problem",
+    "run_problem": "problem_files.problem",
+    "read_asc": "problem_files.records",
+    "load_model_file": "problem_files.model_file",
+    "parse_model_table": "problem_files.model_file",
+    "reference_model": "models.reference_cases",
+    "ModelPlugin": "problem_files.model_registry",
+    "identify_log": "models.aeroelastic.family",
+    "identify_ffad": "models.aeroelastic.problem",
+    "assemble_ffad_problem": "models.aeroelastic.problem",
+    "identify_problem": "problem_files.options",
+    "METHODS": "methods",
+    "run_method": "methods",
 }
+
+
+_install_moved_module_finder(__name__)
 
 
 def __getattr__(name: str):

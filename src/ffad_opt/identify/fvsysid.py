@@ -7,9 +7,9 @@ from __future__ import annotations
 
 from ._deprecated import deprecated_getattr
 
-_MOVED = {n: "records" for n in ("Signal", "signal_from_spec", "read_mat", "extract_signals", "column_values",
+_MOVED = {n: "problem_files.records" for n in ("Signal", "signal_from_spec", "read_mat", "extract_signals", "column_values",
                                  "read_unstable_asc", "UnstableRecord", "UNSTABLE_COLUMNS")}
-_MOVED.update({n: "reference_cases" for n in ("DEG", "TC11_X0_BOOK", "TC11_X0_SEG2", "UNSTABLE_S",
+_MOVED.update({n: "models.reference_cases" for n in ("DEG", "TC11_X0_BOOK", "TC11_X0_SEG2", "UNSTABLE_S",
                                               "UNSTABLE_TRUTH", "UNSTABLE_FEEDBACK", "UNSTABLE_NOISE",
                                               "closed_loop_record")})
 _FROM_MODEL = {"SHORT_PERIOD_PARAMS": ("attas-short-period", "params"),
@@ -23,7 +23,7 @@ _FROM_MODEL = {"SHORT_PERIOD_PARAMS": ("attas-short-period", "params"),
 
 def _factory(name):
     def build():
-        from .reference_cases import reference_model
+        from .models.reference_cases import reference_model
 
         return reference_model(name)
 
@@ -31,7 +31,7 @@ def _factory(name):
 
 
 def _unstable_aircraft_model(u0=None):
-    from .reference_cases import reference_model
+    from .models.reference_cases import reference_model
 
     return reference_model("unstable-aircraft", None if u0 is None else {"u0": u0})
 

@@ -7,15 +7,15 @@ from __future__ import annotations
 from ._deprecated import deprecated_getattr
 
 _MODEL = "hfb320"
-_MOVED = {"HFB320Record": "records", "read_asc": "records", "read_table": "records",
-          "check_time_column": "records", "ASC_COLUMNS": "records"}
+_MOVED = {"HFB320Record": "problem_files.records", "read_asc": "problem_files.records", "read_table": "problem_files.records",
+          "check_time_column": "problem_files.records", "ASC_COLUMNS": "problem_files.records"}
 _FROM_MODEL = {"CONSTANTS": "constants", "PARAMS": "params", "BOOK_START": "defaults", "STATES": "states",
                "INPUTS": "inputs", "OUTPUTS": "outputs"}
-_RENAMED = {"BOOK_X0": ("reference_cases", "HFB320_X0")}
+_RENAMED = {"BOOK_X0": ("models.reference_cases", "HFB320_X0")}
 
 
 def _hfb320_model(constants=None):
-    from .reference_cases import reference_model
+    from .models.reference_cases import reference_model
 
     return reference_model(_MODEL, constants)
 

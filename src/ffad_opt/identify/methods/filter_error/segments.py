@@ -1,0 +1,265 @@
+"""The filter-error method over several records / time segments: :class:`SegmentedFilterProblem`.
+
+Built from the output-error problem of the data (:class:`~.segments.SegmentedProblem`) by
+:func:`segmented_filter_problem`.  Every segment is its own
+:class:`~.filter_problem.FilterProblem` (its own inputs, measured outputs, initial state and
+**its own steady-state gain**: the Riccati equation is solved at the segment's own reference
+point ``(x0, u_1)``, so records flown at different trim conditions each get their own ``A``,
+``C``, ``K``).  The segments share the model parameters, the process-noise matrix ``F`` and
+one innovation covariance ``R`` (the cost is ``det R`` of the innovations of all segments).
+The filter is restarted at every segment's first sample; no recursion crosses a boundary.
+
+``theta``: the common free model parameters, the free process-noise variances ``F_ii^2``,
+then per segment its estimated initial states ``x0_<state>[<segment>]``.  Segments of equal
+length and time step share one compiled filter record.
+
+The relaxation and the ``diag(K C) <= 1`` safeguard are the single-record method's (the
+object :class:`~.relaxation.Relaxation`: ``relax``, ``restore``, ``step_constraint``),
+applied to the stacked rows of all segments: ``diag(K_s C_s) <= 1`` for every segment ``s``;
+the ``F`` compensation after an ``R`` update uses the mean over the segments of ``c_ij^2``.
+"""
+from __future__ import annotations
+
+from typing import Mapping, Sequence
+
+import numpy as np
+
+from ffad_opt.errors import IdentificationError
+
+from .problem import NOISE_KIND, FilterGain, FilterProblem, all_noise_names
+from .relaxation import Relaxation
+from .setup import default_noise, filter_problem_from
+from ...core.oeproblem import names_error
+from ...core.segments import segment_name, stack_sensitivities
+
+__all__ = ["SegmentedFilterProblem", "segmented_filter_problem"]
+
+
+class SegmentedFilterProblem:
+    """Filter-error problem of several segments (see the module docstring); implements
+    :class:`~.protocol.EstimationProblem` with the ``relax`` / ``step_constraint`` hooks and
+    the members :func:`~.filter_error.estimate_filter_problem` uses."""
+
+    method = "fem"
+
+    def __init__(self, parts: Sequence[FilterProblem], segment_names: Sequence[str], names, kinds,
+                 columns, lower, upper):
+        self.parts = tuple(parts)
+        self.segment_names = tuple(segment_names)
+        self.names = tuple(names)
+        self.kinds = tuple(kinds)
+        self.columns = tuple(np.asarray(c, int) for c in columns)
+        self.lower = np.asarray(lower, float)
+        self.upper = np.asarray(upper, float)
+        first = self.parts[0]
+        self.model = first.model
+        self.outputs = first.outputs
+        self.Q_idx = first.Q_idx
+        self.p_idx = first.p_idx
+        self.f_update_from = first.f_update_from
+        self.constrain_kc = first.constrain_kc
+        self.derivatives = first.derivatives
+        self.Z = np.concatenate([p.Z for p in self.parts], axis=0)
+        self.lengths = tuple(len(p.Z) for p in self.parts)
+        self._state: dict = {}   # caches
+        #: the R relaxation and the diag(K C) <= 1 safeguard over the stacked rows (its own state)
+        self.relaxation = Relaxation(self)
+
+    # --- protocol members ---------------------------------------------------------------
+    @property
+    def n_theta(self) -> int:
+        return len(self.names)
+
+    @property
+    def weights(self) -> np.ndarray:
+        return np.ones(len(self.outputs))
+
+    @property
+    def cost_weights(self):
+        return None
+
+    @property
+    def dt(self) -> float:
+        return self.parts[0].dt
+
+    @property
+    def noise_slice(self) -> slice:
+        return self.parts[0].noise_slice
+
+    @property
+    def offsets(self) -> np.ndarray:
+        return np.concatenate([[0], np.cumsum(self.lengths)])
+
+    def local(self, theta, i: int) -> np.ndarray:
+        return np.asarray(theta, float)[self.columns[i]]
+
+    def reset(self, R: Sequence[float] | None = None) -> None:
+        """Forget the relaxation state (also of every segment); ``R`` sets the common filter
+        covariance (else the next simulation takes it from the output-error runs)."""
+        self._state.clear()
+        self.relaxation.reset(R)
+        for p in self.parts:
+            p.reset(R)
+
+    # --- the relaxation (composition: :attr:`relaxation`, a :class:`~.relaxation.Relaxation`) ---
+    @property
+    def R(self) -> np.ndarray | None:
+        """Diagonal of the innovation covariance the filter gain uses now (None before the first
+        simulation)."""
+        return self.relaxation.R
+
+    def current_R(self) -> np.ndarray:
+        """The filter ``R`` now (:meth:`.relaxation.Relaxation.current_R`)."""
+        return self.relaxation.current_R()
+
+    def relax(self, theta, r) -> np.ndarray | None:
+        """The engine's ``relax`` hook (:meth:`.relaxation.Relaxation.relax`)."""
+        return self.relaxation.relax(theta, r)
+
+    def step_constraint(self, theta, d) -> np.ndarray:
+        """The engine's ``step_constraint`` hook (:meth:`.relaxation.Relaxation.step_constraint`)."""
+        return self.relaxation.step_constraint(theta, d)
+
+    def _sync(self) -> None:
+        """Give every segment the common filter ``R`` (their gains use it)."""
+        r = self.relaxation.R
+        for p in self.parts:
+            if r is None:
+                p.reset()
+            elif p.R is None or not np.array_equal(p.R, r):
+                p.reset(r)
+
+    def ensure_R(self, theta) -> None:
+        """Set the common initial filter ``R`` (when none is set) from the output-error runs
+        (``K = 0``) of all segments at ``theta``, and give it to every segment."""
+        if self.relaxation.R is None:
+            E = []
+            for i, p in enumerate(self.parts):
+                pp, _, x0 = p.split(self.local(theta, i))
+                x0 = p.x0_used(pp, x0)[0]
+                with np.errstate(all="ignore"):
+                    E.append(p.Z - p.record.simulate(x0, p.U, p.Z, pp, np.zeros((self.model.nx, len(self.outputs)))))
+            E = np.concatenate(E, axis=0)
+            r = np.einsum("ki,ki->i", E, E) / len(E)
+            if not (np.all(np.isfinite(r)) and np.all(r > 0)):
+                raise IdentificationError("the output-error simulation (K = 0) that sets the initial filter R "
+                                          "is not finite at the start values; give R or other start values")
+            self.relaxation.set_R(r)
+        self._sync()
+
+    def start_values(self, theta) -> dict[str, float]:
+        v = np.array(theta, float)
+        sl = self.noise_slice
+        v[sl] = np.sqrt(np.maximum(v[sl], 0.0))
+        return dict(zip(self.names, map(float, v)))
+
+    def start_vector(self, start: Mapping[str, float] | None) -> np.ndarray:
+        """Start ``theta`` (``F`` entries by name as standard deviations); an unsuffixed
+        per-segment name (``x0_V``) sets it in every segment."""
+        start = dict(start or {})
+        noise = set(all_noise_names(self.model))
+        theta = np.full(self.n_theta, np.nan)
+        for i, p in enumerate(self.parts):
+            loc = {k: v for k, v in start.items() if k in p.names or k in self.model.params or k in noise}
+            theta[self.columns[i]] = p.start_vector(loc)
+        for k, v in start.items():
+            if k in self.names:
+                theta[self.names.index(k)] = float(v) ** 2 if k in noise else float(v)
+            elif k not in self.model.params and k not in noise and not any(k in p.names for p in self.parts):
+                raise names_error("name in start", k, self.names)
+        return theta
+
+    def simulate(self, theta) -> np.ndarray:
+        self.ensure_R(theta)
+        return np.concatenate([p.simulate(self.local(theta, i)) for i, p in enumerate(self.parts)], axis=0)
+
+    def simulate_sens(self, theta) -> tuple[np.ndarray, np.ndarray]:
+        theta = np.asarray(theta, float)
+        self.ensure_R(theta)
+        return stack_sensitivities(self.parts, self.local, theta, self.offsets, self.columns,
+                                   len(self.outputs), self.n_theta)
+
+    def model_params(self, theta) -> dict[str, float]:
+        return self.parts[0].model_params(self.local(theta, 0))
+
+    def initial_state(self, theta) -> dict[str, float]:
+        out = {}
+        for i, (p, nm) in enumerate(zip(self.parts, self.segment_names)):
+            out.update({segment_name(s, nm): v for s, v in p.initial_state(self.local(theta, i)).items()})
+        return out
+
+    # --- gains of all segments, stacked -------------------------------------------------
+    def _stack(self, gains) -> FilterGain:
+        """One :class:`FilterGain` standing for all segments: ``KC`` / ``gradKC`` stacked
+        (rows of segment after segment, ``gradKC`` in global columns); ``C`` the RMS over
+        the segments (the ``F`` compensation uses ``c_ij^2``); ``K``, ``P``, ``A`` of the first."""
+        KC = np.concatenate([g.KC for g in gains])
+        grad = None
+        if all(g.gradKC is not None for g in gains):
+            grad = np.zeros((len(KC), self.n_theta))
+            nx = self.model.nx
+            for i, g in enumerate(gains):
+                grad[i * nx:(i + 1) * nx][:, self.columns[i]] = g.gradKC
+        C = np.sqrt(np.mean([g.C * g.C for g in gains], axis=0))
+        g0 = gains[0]
+        return FilterGain(g0.K, g0.P, g0.A, C, None, KC, grad)
+
+    def gain(self, theta, R: Sequence[float] | None = None, derivatives: bool = True) -> FilterGain:
+        r = self.current_R() if R is None else np.asarray(R, float)
+        return self._stack([p.gain(self.local(theta, i), r, derivatives) for i, p in enumerate(self.parts)])
+
+    def gains(self, theta) -> list[FilterGain]:
+        """Each segment's gain at ``theta`` (current ``R``), without derivatives."""
+        return [p.gain(self.local(theta, i), self.current_R(), False) for i, p in enumerate(self.parts)]
+
+    def gain_at(self, theta) -> FilterGain:
+        """The stacked gains with derivatives of the sensitivity runs at ``theta``."""
+        self.simulate_sens(theta)  # cached per segment
+        return self._stack([p.gain_at(self.local(theta, i)) for i, p in enumerate(self.parts)])
+
+
+def segmented_filter_problem(base, noise: Mapping[str, float] | None = None,
+                             noise_free: Sequence[str] | None = None, **settings) -> SegmentedFilterProblem:
+    """The :class:`SegmentedFilterProblem` of the output-error problem ``base`` (a
+    :class:`~.segments.SegmentedProblem`): per segment :func:`~.filter_setup.filter_problem_from`
+    its :class:`~.oeproblem.OEProblem` (same data, initial-state choice and equilibrium mode,
+    estimated initial states, substeps, compilation), the same process-noise entries in every
+    segment (``noise``: start values; default :func:`~.filter_setup.default_noise` of the
+    stacked data), one filter record per distinct segment shape, and the bounds of ``base``
+    for the per-segment initial states."""
+    segs = base.segments
+    if len(getattr(base, "segments", ())) and any(len(getattr(s, "bias_idx", ())) for s in segs):
+        raise IdentificationError("method fem does not estimate output biases; remove them "
+                                  "(outputs.bias / --bias) or use oem / stabilized")
+    if noise is None:
+        noise = default_noise(base.model, base.outputs, base.Z, base.dt)
+    records: dict = {}
+    parts = []
+    for seg in segs:
+        key = (len(seg.Z), round(float(seg.dt), 12), len(seg.x0_idx))
+        p = filter_problem_from(seg, noise, noise_free, record=records.get(key), **settings)
+        records.setdefault(key, p.record)
+        parts.append(p)
+    first = parts[0]
+    n_c = len(first.p_idx) + len(first.Q_idx)
+    names = list(first.names[:n_c])
+    kinds = list(first.kinds[:n_c])
+    lower = list(first.lower[:n_c])
+    upper = list(first.upper[:n_c])
+    columns = []
+    for p, seg, sn, bcols in zip(parts, segs, base.segment_names, base.columns):
+        if p.names[:n_c] != first.names[:n_c]:
+            raise IdentificationError(f"segment {sn!r} estimates {p.names[:n_c]}, segment "
+                                      f"{base.segment_names[0]!r} {first.names[:n_c]}")
+        cols = list(range(n_c))
+        n_p = len(p.p_idx)
+        for k, (nm, kd) in enumerate(zip(p.names[n_c:], p.kinds[n_c:])):
+            cols.append(len(names))
+            names.append(segment_name(nm, sn))
+            kinds.append(kd)
+            b = bcols[n_p + k]            # the OE problem's column of the same initial state
+            lower.append(base.lower[b])
+            upper.append(base.upper[b])
+        columns.append(cols)
+    assert all(k != NOISE_KIND for k in kinds[n_c:])
+    return SegmentedFilterProblem(parts, base.segment_names, names, kinds, columns, lower, upper)
