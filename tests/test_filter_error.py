@@ -290,12 +290,11 @@ def test_frozen_relaxation_warning_survives_the_final_restoration(monkeypatch):
     that R was frozen must still be in the result (it was dropped: finish rebuilds the
     warnings from the statistics only).  Frozen and a moving restoration are forced by
     patching, on a 2-iteration HFB-320 run (~0.5 s)."""
-    from ffad_opt.identify.methods.filter_error.problem import FilterProblem
     from ffad_opt.identify.methods.filter_error.relaxation import Relaxation
 
     rec, m = read_asc(HFB), hfb320_model()
     monkeypatch.setattr(Relaxation, "frozen", property(lambda self: 2))
-    monkeypatch.setattr(FilterProblem, "restore", lambda self, th, M=None, **kw: np.asarray(th, float) * (1 + 1e-9))
+    monkeypatch.setattr(Relaxation, "restore", lambda self, th, M=None, **kw: np.asarray(th, float) * (1 + 1e-9))
     res = estimate_fem(m, rec.t, rec.u, rec.y, PARAMS, NOISE, BOOK_START, x0=BOOK_X0, max_iter=2)
     assert any(w.startswith("the R relaxation diverged") for w in res.warnings), res.warnings
     assert sum(w.startswith("not converged") for w in res.warnings) <= 1

@@ -15,8 +15,8 @@ Sub-packages (each ``__init__`` says its job; ``docs/architecture.md`` has a row
   the plug-in ``ffad``) and the reference cases' numbers
 
 The public names below are re-exported here once, lazily (importing this package does not import
-CasADi).  The module paths of the flat layout before issue 15 (``ffad_opt.identify.engine``,
-``ffad_opt.identify.filter_error``, ...) still import for one release, with a
+CasADi).  The module paths of the flat layout before issue 15 (``.engine``,
+``.filter_error``, ...) still import for one release, with a
 :class:`DeprecationWarning` naming the new path (:mod:`._deprecated`).
 """
 from __future__ import annotations

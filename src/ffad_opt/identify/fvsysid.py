@@ -1,7 +1,7 @@
 """Deprecated (one release): the reference tool's test-case models are the data files
 ``problems/models/{attas-short-period,unstable-aircraft,attas-lateral,attas-lateral-pr}.toml``
-(:mod:`.model_file`); the record readers are in :mod:`.records` and the cases' other numbers
-in :mod:`.reference_cases`.  The old names still work here with a :class:`DeprecationWarning`.
+(:mod:`.problem_files.model_file`); the record readers are in :mod:`.problem_files.records` and the cases' other numbers
+in :mod:`.models.reference_cases`.  The old names still work here with a :class:`DeprecationWarning`.
 """
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
 """Deprecated (one release): the HFB-320 model is the data file ``problems/models/hfb320.toml``
-(:mod:`.model_file`) and its record reader is :func:`.records.read_asc`.  The old names still
+(:mod:`.problem_files.model_file`) and its record reader is :func:`.problem_files.records.read_asc`.  The old names still
 work here with a :class:`DeprecationWarning`; ``hfb320_model()`` builds the model from the file.
 """
 from __future__ import annotations

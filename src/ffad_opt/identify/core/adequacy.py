@@ -306,7 +306,7 @@ def sidecar_noise(paths) -> dict:
 
 def ffad_adequacy(ident, noise: Mapping[str, float] | None = None,
                   reference: Mapping[str, float] | None = None) -> Adequacy:
-    """The verdict of a joint FFAD identification (:class:`~.ffad_problem.FFADLogsIdentification`):
+    """The verdict of a joint FFAD identification (:class:`~ffad_opt.identify.models.aeroelastic.problem.FFADLogsIdentification`):
     :func:`adequacy` with the surface inputs (``delta*``) of its logs stacked like the residuals.
     What ``identify`` with several logs or filter error and every ``envelope`` step use."""
     U = np.vstack([d.U for d in ident.data])

@@ -67,7 +67,7 @@ def considered_names(vehicle, free: Sequence[str]) -> tuple:
 def information_matrix(prob, method: str, at: Mapping[str, float], R=None, fem_options: Mapping | None = None):
     """``(names, M)``: the information matrix of ``prob`` (an output-error problem,
     :mod:`.segments`; with ``method == "fem"`` its filter-error problem with the ``[fem]`` table
-    ``fem_options``, :func:`.filter_error.fem_problem`) at the point ``at`` (every estimated
+    ``fem_options``, :func:`ffad_opt.identify.methods.filter_error.estimate.fem_problem`) at the point ``at`` (every estimated
     quantity by name; ``F`` entries as standard deviations) with the noise covariance ``R``
     (variances per output, or its diagonal matrix; None: the residual variances at ``at``).
     Output error: ``sum S' W R^-1 S`` with the problem's output weights ``W``; filter error: the

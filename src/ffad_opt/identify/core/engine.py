@@ -7,7 +7,7 @@ residual covariance, here its diagonal as in Jategaonkar's software) leaves the 
 ``det R``.  Each iteration
 
 1. simulates the model with forward sensitivities ``S_k = dy_k/dtheta`` (explicit recursion,
-   see :mod:`ffad_opt.identify.core.sensitivity`);
+   see :mod:`.sensitivity`);
 2. sets ``R = diag(sum e_k e_k^T / N)``;
 3. solves ``(M + lambda diag M) d = G`` with ``M = sum S_k^T R^-1 S_k`` (information matrix)
    and ``G = sum S_k^T R^-1 e_k`` (``lambda = 0`` for Gauss-Newton);
@@ -152,7 +152,7 @@ def estimate(
 
     Parameters
     ----------
-    model : the :class:`~ffad_opt.identify.core.model.OutputErrorModel`.
+    model : the :class:`~.model.OutputErrorModel`.
     t : ``(N,)`` uniformly spaced sample times (only the spacing is used).
     u : ``(N, nu)`` measured inputs, columns in ``model.inputs`` order.
     y_meas : ``(N, len(outputs))`` measured outputs, columns in ``outputs`` order.

@@ -1,4 +1,4 @@
-"""The estimation-problem protocol: what :func:`ffad_opt.identify.core.engine.estimate_problem`
+"""The estimation-problem protocol: what :func:`.engine.estimate_problem`
 needs from a problem object, so that estimation *methods* are problem builders, not new
 optimisation loops.
 

@@ -1,8 +1,8 @@
 """Estimation-method dispatch: ``oem`` | ``fem`` | ``stabilized`` | ``multiple-shooting``.
 
 Every method starts from the *output-error problem of the data*
-(:class:`~..core.oeproblem.OEProblem` for one record, :class:`~..core.segments.SegmentedProblem` for
-several) and returns an :class:`~.results.EstimationResult`, so the command line, JSON and
+(:class:`~ffad_opt.identify.core.oeproblem.OEProblem` for one record, :class:`~ffad_opt.identify.core.segments.SegmentedProblem` for
+several) and returns an :class:`~ffad_opt.identify.core.results.EstimationResult`, so the command line, JSON and
 problem files are method-agnostic.  A method is a *runner*
 
     run(base, start, options, *, max_iter, tol, optimizer) -> EstimationResult
@@ -10,9 +10,9 @@ problem files are method-agnostic.  A method is a *runner*
 ``base`` the output-error problem, ``start`` start values by name, ``options`` the method's
 own table of the problem file (``[fem]``, ``[stabilized]``, ``[multiple-shooting]``; ``{}``
 from the command line).  Methods that only change the simulation (filter error, stabilized
-output error) build an :class:`~.protocol.EstimationProblem` from ``base`` and call
-:func:`~.engine.estimate_problem`; multiple shooting runs its own NLP and assembles the
-result with :func:`~.engine.finish`.
+output error) build an :class:`~ffad_opt.identify.core.protocol.EstimationProblem` from ``base`` and call
+:func:`~ffad_opt.identify.core.engine.estimate_problem`; multiple shooting runs its own NLP and assembles the
+result with :func:`~ffad_opt.identify.core.engine.finish`.
 
 One sub-package per method: :mod:`.output_error`, :mod:`.filter_error`, :mod:`.stabilized`,
 :mod:`.multiple_shooting`, and :mod:`.equation_error` (start values, not a ``--method``).  A new

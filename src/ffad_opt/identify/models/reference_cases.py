@@ -27,7 +27,7 @@ UNSTABLE_S = ((0.0, 0.05, 0.0), (0.0, 0.0, 0.0))
 
 
 def reference_model(name: str, constants: Mapping[str, float] | None = None):
-    """The :class:`~.model.OutputErrorModel` of the built-in model file ``name`` (``hfb320``,
+    """The :class:`~ffad_opt.identify.core.model.OutputErrorModel` of the built-in model file ``name`` (``hfb320``,
     ``attas-short-period``, ``unstable-aircraft``, ``attas-lateral``, ``attas-lateral-pr``)."""
     from ..problem_files.model_file import load_model_file
 

@@ -1,7 +1,7 @@
 """The record of a problem file: :func:`load_problem_data` reads ``(t, u, y)`` from the file named
 by ``[data]`` (whitespace columns, MATLAB .mat or CSV) in ``data.inputs`` / ``outputs.fit`` order.
 
-Its own module so that :mod:`.problem` (parsing, running) and :mod:`.problem_segments` (one
+Its own module so that :mod:`.problem` (parsing, running) and :mod:`.segments` (one
 record per ``[[segments]]`` entry) both use it without importing each other (no import cycle)."""
 from __future__ import annotations
 

@@ -1,6 +1,6 @@
 """Models as data: the ``[model]`` table of a problem file or of a model file
 (``problems/models/NAME.toml``), read into a :class:`ModelDefinition` (names, units, equations
-as text, all checked) and built into an :class:`~.model.OutputErrorModel` (CasADi SX through
+as text, all checked) and built into an :class:`~ffad_opt.identify.core.model.OutputErrorModel` (CasADi SX through
 :mod:`.expressions`; never ``eval``).  Schema (docs/identification.md, "Writing a model")::
 
     [model]
@@ -91,7 +91,7 @@ class ModelDefinition:
         return next((u for n, _, u in self.outputs if n == name), None)
 
     def build(self, constants: Mapping[str, float] | None = None, parameter_values: Mapping[str, float] | None = None):
-        """The :class:`~.model.OutputErrorModel` (``constants`` override values by name).
+        """The :class:`~ffad_opt.identify.core.model.OutputErrorModel` (``constants`` override values by name).
 
         ``parameter_values``: parameters taken as these numbers instead of symbols (only the
         start-value check uses it, :func:`check_start_values`)."""

@@ -5,10 +5,10 @@ Order of look-up (:func:`resolve_model`): the problem file's own ``[model]`` tab
 (``NAME.toml`` beside the problem file, or ``problems/models/NAME.toml``); an entry point NAME in
 the group ``ffad_opt.models`` (``importlib.metadata``).  An entry point may load:
 
-* an :class:`~.model.OutputErrorModel`, or a zero-argument callable returning one;
+* an :class:`~ffad_opt.identify.core.model.OutputErrorModel`, or a zero-argument callable returning one;
 * a :class:`ModelPlugin` (``build`` as above, or ``pipeline = "vehicle"``: the aeroelastic
   vehicle family, identified from its flight logs with trim, ``--vehicle`` and the gust model by
-  :mod:`.ffad_problem`; ffad-opt registers it as ``ffad`` in its own ``pyproject.toml``);
+  :mod:`ffad_opt.identify.models.aeroelastic.problem`; ffad-opt registers it as ``ffad`` in its own ``pyproject.toml``);
 * a path to a model file (``.toml``).
 
 A package registers one in its ``pyproject.toml``::
@@ -38,7 +38,7 @@ _OWN = {"ffad": "ffad_opt.identify.models.aeroelastic.plugin:VEHICLE_FAMILY"}
 
 @dataclass(frozen=True)
 class ModelPlugin:
-    """A model provided by code: ``build()`` returns its :class:`~.model.OutputErrorModel`
+    """A model provided by code: ``build()`` returns its :class:`~ffad_opt.identify.core.model.OutputErrorModel`
     (the problem-file pipeline: records, methods, statistics as for any model); ``pipeline =
     "vehicle"``: identified by the vehicle family's own pipeline (logs, trim, ``--vehicle``)."""
 

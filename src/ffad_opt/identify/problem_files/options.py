@@ -15,7 +15,7 @@ __all__ = ["build_problem_model", "check_model_names", "apply_overrides", "multi
 
 
 def build_problem_model(spec):
-    """The :class:`~.model.OutputErrorModel` of ``spec`` (its ``[model]`` table or model file, or
+    """The :class:`~ffad_opt.identify.core.model.OutputErrorModel` of ``spec`` (its ``[model]`` table or model file, or
     a plug-in of the problem-file pipeline; :func:`~.problem.problem_model`), with the problem
     file's names checked against it (:func:`check_model_names`)."""
     from .problem import problem_model
@@ -73,7 +73,7 @@ def apply_overrides(spec, model, log=None, *, free: Sequence[str] | None = None,
     the file's).  A free parameter the file does not list starts at the model default.
     ``method``: the estimation method (:data:`~.methods.METHODS`; a legacy optimizer name means
     ``oem`` with it); ``logs``: several records, one per segment
-    (:func:`~.problem_segments.segments_from_files`)."""
+    (:func:`~.segments.segments_from_files`)."""
     from ..methods import parse_method
     from .segments import segments_from_files
 

@@ -10,7 +10,7 @@ are checked against the model only when the problem is run.  See ``docs/identifi
 
 Every unknown key raises :class:`~ffad_opt.errors.InputError` naming the file and the dotted
 key; so do missing required keys and values of the wrong type.  Model ``"vehicle-linear"``
-(:mod:`.vehicle_linear`) adds ``[reference]``, ``[conditioning]`` and ``start = "vehicle"``.
+(:mod:`ffad_opt.identify.models.aeroelastic.linear`) adds ``[reference]``, ``[conditioning]`` and ``start = "vehicle"``.
 
 Size: ~520 lines, one concept (the problem-file schema: every table is parsed and checked
 here, so that one file gives one complete set of one-line messages); running is a few
@@ -93,7 +93,7 @@ class OEProblemSpec:
     #: estimation method (:data:`~.methods.METHODS`) and the optimizer of its loop
     method: str = "oem"
     optimizer: str = "gauss-newton"
-    #: ``[[segments]]`` (:class:`~.problem_segments.SegmentSpec`); empty: one record (data.file)
+    #: ``[[segments]]`` (:class:`~.segments.SegmentSpec`); empty: one record (data.file)
     segments: tuple = ()
     #: the method tables ``[fem]`` / ``[stabilized]`` / ``[multiple-shooting]`` as dicts
     method_options: Mapping[str, Any] = field(default_factory=dict)
@@ -107,7 +107,7 @@ class OEProblemSpec:
     #: record, printed with the residual RMS
     output_units: Mapping[str, str] = field(default_factory=dict)
     #: ``[reference]`` (model ``"vehicle-linear"``: vehicle, airspeed_fps, altitude_ft;
-    #: :mod:`.vehicle_linear`) as given, checked when the problem is run
+    #: :mod:`ffad_opt.identify.models.aeroelastic.linear`) as given, checked when the problem is run
     reference: Mapping[str, Any] = field(default_factory=dict)
     #: ``[conditioning]`` (:class:`~.conditioning.Conditioning`; default: none)
     conditioning: Any = None

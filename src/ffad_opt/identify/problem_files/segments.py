@@ -243,8 +243,8 @@ def _segment(model, spec, name, t, u, y, seg: SegmentSpec, first_samples):
 
 
 def base_problem(spec, model, shared=None, jit: bool = False):
-    """The output-error problem of the spec's data: a :class:`~.segments.SegmentedProblem`
-    when it has segments, else the :class:`~.oeproblem.OEProblem`.  Returns
+    """The output-error problem of the spec's data: a :class:`~ffad_opt.identify.core.segments.SegmentedProblem`
+    when it has segments, else the :class:`~ffad_opt.identify.core.oeproblem.OEProblem`.  Returns
     ``(problem, t)`` (``t``: the concatenated per-segment times)."""
     from ..core.oeproblem import setup
     from .data import load_problem_data

@@ -3,13 +3,13 @@ and the runner :func:`run_fem` (problem-file table ``[fem]``).
 
 The problem (process-noise model, steady-state Kalman filter in the loop, exact
 sensitivities, the relaxation hooks and the ``diag(K C) <= 1`` safeguard) is
-:class:`~.filter_problem.FilterProblem`; the loop is the engine's
-(:func:`~.engine.estimate_problem`).  This module adds what the method needs around it: the
+:class:`~.problem.FilterProblem`; the loop is the engine's
+(:func:`~ffad_opt.identify.core.engine.estimate_problem`).  This module adds what the method needs around it: the
 start (initial ``R`` from an output-error run, ``F`` reduced until ``diag(K C) <= 1``), the
 repetition until the filter ``R`` equals the innovation covariance, the final restoration onto
 ``diag(K C) <= 1``, ``F`` reported as standard deviations.  The construction of a problem
-(:func:`fem_setup`, :func:`filter_problem_from`, :func:`default_noise`) is :mod:`.filter_setup`
-(re-exported here); several records are :mod:`.filter_segments`.
+(:func:`fem_setup`, :func:`filter_problem_from`, :func:`default_noise`) is :mod:`.setup`
+(re-exported here); several records are :mod:`.segments`.
 """
 from __future__ import annotations
 
@@ -39,7 +39,7 @@ def estimate_fem(model: OutputErrorModel, t, u, y_meas, free: Sequence[str], noi
     """Filter-error estimate of ``free`` model parameters and the process noise ``noise``
     (see :func:`fem_setup` for the names and settings, :class:`FilterProblem` for the
     method).  ``R0``: the initial filter covariance (default: an output-error run at the
-    start values).  Returns an :class:`~.results.EstimationResult` (``method="fem"``;
+    start values).  Returns an :class:`~ffad_opt.identify.core.results.EstimationResult` (``method="fem"``;
     ``R``/``rms``/``residuals``: the innovations; kinds ``"noise"`` for the ``F`` entries)."""
     prob = problem or fem_setup(model, t, u, y_meas, free, noise, **setup_kwargs)
     return estimate_filter_problem(prob, {**dict(noise), **dict(start or {})}, max_iter=max_iter, tol=tol,
@@ -49,7 +49,7 @@ def estimate_fem(model: OutputErrorModel, t, u, y_meas, free: Sequence[str], noi
 def estimate_filter_problem(prob: FilterProblem, start: Mapping[str, float] | None = None, *,
                             max_iter: int = 50, tol: float = 1e-4, max_halvings: int = 10,
                             optimizer: str = "gauss-newton", R0: Sequence[float] | None = None):
-    """:func:`~.engine.estimate_problem` on ``prob`` (reset first), repeated from its
+    """:func:`~ffad_opt.identify.core.engine.estimate_problem` on ``prob`` (reset first), repeated from its
     estimate while the filter ``R`` still differs from the innovation covariance by more
     than ``10 tol`` (relative): the relaxation converges only linearly, and a step can change
     ``det R`` by less than ``tol`` while ``R`` is still moving.  The final ``theta`` is put
@@ -237,7 +237,7 @@ def _parse_options(model: OutputErrorModel, options: Mapping):
 def fem_problem(base, options: Mapping | None = None):
     """The filter-error problem of the output-error problem ``base`` with the ``[fem]`` table
     ``options`` (what :func:`run_fem` estimates; several segments: a
-    :class:`~.filter_segments.SegmentedFilterProblem`)."""
+    :class:`~.segments.SegmentedFilterProblem`)."""
     noise, noise_free, settings = _parse_options(base.model, options or {})
     if len(getattr(base, "segments", ())) > 1:   # several records: common F and R, gain per segment
         return segmented_filter_problem(base, noise, noise_free, **settings)
@@ -251,7 +251,7 @@ def run_fem(base, start: Mapping[str, float] | None = None, options: Mapping | N
     ``F11 = 0.02``, and the settings :data:`OPTION_KEYS`); without entries every measured
     state gets a free ``F`` started at :func:`default_noise`.  ``start`` may also name
     ``F`` entries (they override the table's start values).  Several segments
-    (:class:`~.segments.SegmentedProblem`) are one :class:`~.filter_segments.SegmentedFilterProblem`:
+    (:class:`~ffad_opt.identify.core.segments.SegmentedProblem`) are one :class:`~.segments.SegmentedFilterProblem`:
     common parameters, ``F`` and ``R``, each segment its own initial state and steady-state gain."""
     prob = fem_problem(base, options)
     model = base.model

@@ -1,6 +1,6 @@
 """Compiled whole-record drivers of the output-corrected (filter) recursion: the C code of the
-per-sample functions of :func:`~.filter_recursion.filter_sample_functions` plus a plain C loop
-over the samples, compiled once and cached on disk (:func:`~.native.compile_drivers`), called
+per-sample functions of :func:`~.recursion.filter_sample_functions` plus a plain C loop
+over the samples, compiled once and cached on disk (:func:`~ffad_opt.identify.core.native.compile_drivers`), called
 through ``ctypes`` (:class:`NativeFilterRecord`).
 
 The record length is an argument of the loop, so one library serves every record (segment,

@@ -1,7 +1,7 @@
 """The filter-error estimation problem (maximum likelihood with process and measurement
-noise): :class:`FilterProblem`; it is built by :func:`~.filter_setup.fem_setup`, and the
+noise): :class:`FilterProblem`; it is built by :func:`~.setup.fem_setup`, and the
 method that runs it (start, relaxation until the fixed point, the ``--method fem`` runner) is
-:mod:`.filter_error`.
+:mod:`.estimate`.
 
 Model (Jategaonkar, *Flight Vehicle System Identification*, 2nd ed., chapter 5):
 
@@ -12,9 +12,9 @@ parameters (names :func:`noise_name`).  Only ``Q = F F'`` enters the filter, so 
 ``theta`` holds the *variances* ``F_ii^2`` (bound below by 0): in ``F`` itself ``F = 0`` is a
 degenerate stationary point (zero sensitivity, and a Gauss-Newton model that breaks down
 near it), in ``F^2`` it is an ordinary bound.  Start values by name are ``F`` (standard
-deviations), and :func:`~.filter_error.estimate_filter_problem` reports ``F`` with its
+deviations), and :func:`~.estimate.estimate_filter_problem` reports ``F`` with its
 delta-method errors.  A steady-state Kalman filter runs inside the estimator
-(:mod:`.filter_recursion`):
+(:mod:`.recursion`):
 its gain ``K = P C' R^-1`` solves the continuous-discrete Riccati equation
 (:mod:`.riccati`) with ``A = df/dx``, ``C = dg/dx`` at the reference point ``(x0, u_1)`` and
 the current innovation covariance ``R``.  The cost is ``det R`` of the innovations
@@ -28,7 +28,7 @@ for comparison).
 
 Relaxation and safeguards (as in the book: the initial ``R`` from an output-error run, ``R``
 re-estimated and ``F`` compensated from iteration ``f_update_from`` on, steps projected onto
-the linearised ``diag(K C) <= 1``) are the :class:`~.protocol.EstimationProblem` hooks
+the linearised ``diag(K C) <= 1``) are the :class:`~ffad_opt.identify.core.protocol.EstimationProblem` hooks
 ``relax`` and ``step_constraint`` of a :class:`~.relaxation.Relaxation` object this class holds
 (:attr:`FilterProblem.relaxation`; this class is its :class:`~.relaxation.FilterHost`), as the
 several-record :class:`~.segments.SegmentedFilterProblem` does.
@@ -82,7 +82,7 @@ class FilterGain:
 
 @dataclass(frozen=True)
 class FilterProblem:
-    """A filter-error estimation problem (implements :class:`~.protocol.EstimationProblem`
+    """A filter-error estimation problem (implements :class:`~ffad_opt.identify.core.protocol.EstimationProblem`
     with the ``relax`` / ``step_constraint`` hooks of its :attr:`relaxation`).
     Holds the current filter ``R`` (the relaxation state): :meth:`reset` before reusing it for
     another estimate."""
@@ -110,7 +110,7 @@ class FilterProblem:
     derivatives: str = "exact"
     fd_step: float = 1e-4
     #: parameter-consistent initial state (the FFAD equilibrium mode): ``x0eq(xg, u0, p) ->
-    #: (x0, dx0/dxg, dx0/dp, residual)`` of :func:`~.ffad.build_ffad_simulator`, applied to the
+    #: (x0, dx0/dxg, dx0/dp, residual)`` of :func:`~ffad_opt.identify.models.aeroelastic.family.build_ffad_simulator`, applied to the
     #: ``split`` initial state (the guess); None: the initial state is ``split``'s
     x0_equilibrium: object = None
     eq_tol: float = 1e-8

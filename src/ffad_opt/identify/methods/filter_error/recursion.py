@@ -7,8 +7,8 @@ At every sample ``k`` (``x~_1 = x0``)
     x~_{k+1} = RK4(x^_k; u_k, u_{k+1}, p)
 
 with a constant gain ``K`` (``nx x ny``): the steady-state Kalman gain (filter-error method,
-:mod:`.filter_error`) or a fixed stabilizing gain ``S`` (stabilized output error,
-:mod:`.stabilized`).  Forward sensitivities ``S~_k = dx~_k/dtheta`` are exact:
+:mod:`.estimate`) or a fixed stabilizing gain ``S`` (stabilized output error,
+:mod:`ffad_opt.identify.methods.stabilized.estimate`).  Forward sensitivities ``S~_k = dx~_k/dtheta`` are exact:
 
     dy~_k = C_k S~_k + g_p,   S^_k = S~_k - K dy~_k + [dK_j nu_k]_j,
     S~_{k+1} = Phi_x S^_k + Phi_p
@@ -17,7 +17,7 @@ where ``[dK_j nu_k]_j`` is the sensitivity with respect to ``vec(K)``,
 ``kron(nu_k', I) = dx^_k / dvec(K)``, times ``dvec(K)/dtheta`` (``D``, one column per
 estimated quantity, from :func:`~.riccati.gain_derivatives`); for a fixed gain it is absent.
 The RK4 step with its sensitivities and the output Jacobians are the same CasADi builders
-as output error uses (:mod:`.sensitivity`).
+as output error uses (:mod:`ffad_opt.identify.core.sensitivity`).
 """
 from __future__ import annotations
 
@@ -82,7 +82,7 @@ def filter_sample_functions(model: OutputErrorModel, dt: float, wrt: Sequence[st
     """Build the per-sample functions (``wrt``: model parameters with direct sensitivity
     columns; ``n_extra`` further columns, e.g. process-noise parameters and initial states,
     act only through ``S0`` and ``D``).  One substep is SX and expanded; with ``substeps > 1``
-    the substeps are composed in MX (small generated code, as in :mod:`.sensitivity`)."""
+    the substeps are composed in MX (small generated code, as in :mod:`ffad_opt.identify.core.sensitivity`)."""
     if not dt > 0:
         raise InputError(f"time step must be positive, got {dt}")
     substeps = int(substeps)
@@ -131,7 +131,7 @@ class FilterRecord:
     """Whole-record evaluators of the output-corrected recursion: ``simulate(x0, U, Z, p, K)
     -> Y`` and ``sensitivities(x0, S0, U, Z, p, K[, D]) -> (Y, dY)`` with ``dY`` ``(N, ny, m)``.
     Compiled: the per-sample functions in a C loop (``native``, a
-    :class:`~.filter_native.NativeFilterRecord`; ``sim_fn``/``sens_fn`` None); else one
+    :class:`~.native.NativeFilterRecord`; ``sim_fn``/``sens_fn`` None); else one
     ``mapaccum`` each (``sim_fn``, ``sens_fn``; compiled themselves when the loop could not
     be built but their code could)."""
 
@@ -179,7 +179,7 @@ def build_filter_record(model: OutputErrorModel, dt: float, n: int, wrt: Sequenc
                         gain_sensitivity: bool = True, jit: bool = False,
                         jit_flags: Sequence[str] = ("-O2",)) -> FilterRecord:
     """Whole-record evaluators for ``n`` samples (``jit``: the per-sample functions compiled
-    into a C loop over the samples, :mod:`.filter_native`, cached on disk and independent of
+    into a C loop over the samples, :mod:`.native`, cached on disk and independent of
     ``n``; without a compiler the virtual machine runs two ``mapaccum`` functions and
     ``notes`` says why)."""
     if n < 2:

@@ -15,7 +15,7 @@ gives a Lyapunov equation for ``dP_j``
 
 ``Acl = A - (1/dt) P C' R^-1 C`` (stable at the stabilizing solution), and
 ``dK_j = (dP_j C' + P dC_j') R^-1``.  Everything here is plain numpy / scipy on small dense
-matrices; the model Jacobians come from CasADi (:mod:`.filter_recursion`).
+matrices; the model Jacobians come from CasADi (:mod:`.recursion`).
 """
 from __future__ import annotations
 

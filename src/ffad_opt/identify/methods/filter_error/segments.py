@@ -1,8 +1,8 @@
 """The filter-error method over several records / time segments: :class:`SegmentedFilterProblem`.
 
-Built from the output-error problem of the data (:class:`~.segments.SegmentedProblem`) by
+Built from the output-error problem of the data (:class:`~ffad_opt.identify.core.segments.SegmentedProblem`) by
 :func:`segmented_filter_problem`.  Every segment is its own
-:class:`~.filter_problem.FilterProblem` (its own inputs, measured outputs, initial state and
+:class:`~.problem.FilterProblem` (its own inputs, measured outputs, initial state and
 **its own steady-state gain**: the Riccati equation is solved at the segment's own reference
 point ``(x0, u_1)``, so records flown at different trim conditions each get their own ``A``,
 ``C``, ``K``).  The segments share the model parameters, the process-noise matrix ``F`` and
@@ -37,8 +37,8 @@ __all__ = ["SegmentedFilterProblem", "segmented_filter_problem"]
 
 class SegmentedFilterProblem:
     """Filter-error problem of several segments (see the module docstring); implements
-    :class:`~.protocol.EstimationProblem` with the ``relax`` / ``step_constraint`` hooks and
-    the members :func:`~.filter_error.estimate_filter_problem` uses."""
+    :class:`~ffad_opt.identify.core.protocol.EstimationProblem` with the ``relax`` / ``step_constraint`` hooks and
+    the members :func:`~.estimate.estimate_filter_problem` uses."""
 
     method = "fem"
 
@@ -221,10 +221,10 @@ class SegmentedFilterProblem:
 def segmented_filter_problem(base, noise: Mapping[str, float] | None = None,
                              noise_free: Sequence[str] | None = None, **settings) -> SegmentedFilterProblem:
     """The :class:`SegmentedFilterProblem` of the output-error problem ``base`` (a
-    :class:`~.segments.SegmentedProblem`): per segment :func:`~.filter_setup.filter_problem_from`
-    its :class:`~.oeproblem.OEProblem` (same data, initial-state choice and equilibrium mode,
+    :class:`~ffad_opt.identify.core.segments.SegmentedProblem`): per segment :func:`~.setup.filter_problem_from`
+    its :class:`~ffad_opt.identify.core.oeproblem.OEProblem` (same data, initial-state choice and equilibrium mode,
     estimated initial states, substeps, compilation), the same process-noise entries in every
-    segment (``noise``: start values; default :func:`~.filter_setup.default_noise` of the
+    segment (``noise``: start values; default :func:`~.setup.default_noise` of the
     stacked data), one filter record per distinct segment shape, and the bounds of ``base``
     for the per-segment initial states."""
     segs = base.segments

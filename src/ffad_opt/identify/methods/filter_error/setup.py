@@ -2,8 +2,8 @@
 and :func:`filter_problem_from` (from the output-error problem of the data, the path of
 ``--method fem``), with the default process-noise start values :func:`default_noise`.
 
-The problem itself is :class:`~.filter_problem.FilterProblem`; the estimate that runs it is
-:mod:`.filter_error`; several records are :mod:`.filter_segments` (one problem per segment,
+The problem itself is :class:`~.problem.FilterProblem`; the estimate that runs it is
+:mod:`.estimate`; several records are :mod:`.segments` (one problem per segment,
 each built here).
 """
 from __future__ import annotations
@@ -56,9 +56,9 @@ def fem_setup(
     estimated initial states ``x0_<state>``.  ``F`` entries are unbounded (a bound at 0 would
     trap them: ``F = 0`` is a stationary point of the cost, which depends on ``F^2`` only).
     ``x0_equilibrium``: a parameter-consistent initial state ``x0eq(x0, u0, p)`` (the FFAD
-    equilibrium mode, :class:`~.ffad.FFADSimulator` ``x0_fn``; exact sensitivities through its
+    equilibrium mode, :class:`~ffad_opt.identify.models.aeroelastic.family.FFADSimulator` ``x0_fn``; exact sensitivities through its
     Jacobians, also in the linearisation point of the gain).  ``record``: a prebuilt
-    :class:`~.filter_recursion.FilterRecord` of the same shape (segments of equal length share one).
+    :class:`~.recursion.FilterRecord` of the same shape (segments of equal length share one).
     """
     n, dt, U, Z, outputs, out_idx = record_data(model, t, u, y_meas, outputs)
     if derivatives not in DERIVATIVES:
@@ -130,14 +130,14 @@ def _single_record(base):
         return base
     if len(segs) != 1:
         raise IdentificationError(f"filter_problem_from takes one record; got {len(segs)} segments "
-                                  "(filter_segments.segmented_filter_problem takes several)")
+                                  "(methods.filter_error.segments.segmented_filter_problem takes several)")
     return segs[0]
 
 
 def filter_problem_from(base, noise: Mapping[str, float] | None = None, noise_free: Sequence[str] | None = None,
                         record=None, jit: bool | None = None, **settings) -> FilterProblem:
     """The :class:`FilterProblem` of the output-error problem ``base`` (an
-    :class:`~.oeproblem.OEProblem`, or a one-segment :class:`~.segments.SegmentedProblem`):
+    :class:`~ffad_opt.identify.core.oeproblem.OEProblem`, or a one-segment :class:`~ffad_opt.identify.core.segments.SegmentedProblem`):
     the same model, data, fitted outputs, free parameters, bounds, initial state (the fixed
     values; the FFAD's equilibrium initial state stays parameter-consistent, with its exact
     sensitivities), estimated initial states, RK4 substeps and compilation; ``noise`` the

@@ -2,13 +2,13 @@
 solved with IPOPT, for models that are unstable on the record's time scale.
 
 Plain output error integrates the model from ``x0`` over the whole record; for an unstable
-model the response and its sensitivities grow exponentially (:mod:`.stability`).  Multiple
+model the response and its sensitivities grow exponentially (:mod:`ffad_opt.identify.core.stability`).  Multiple
 shooting cuts every segment into intervals of ``node_interval`` samples and makes the state
 at each interval start (a *shooting node*) an unknown of the optimisation, with
 
 * the book's discretisation inside each interval: one RK4 step per sample, input ``u_k`` at
   the start, ``(u_k + u_{k+1})/2`` at the half steps, ``u_{k+1}`` at the end
-  (:func:`~.sensitivity.rk4_step`; the problem simulator's substeps with linearly
+  (:func:`~ffad_opt.identify.core.sensitivity.rk4_step`; the problem simulator's substeps with linearly
   interpolated inputs where it has them, e.g. the FFAD), ``y_k = g(x_k, u_k, theta)``;
 * continuity as equality constraints: the state integrated to the end of interval ``j``
   equals node ``j+1``; node 0 of each segment is that segment's ``x0`` (fixed, or entries
@@ -17,13 +17,13 @@ at each interval start (a *shooting node*) an unknown of the optimisation, with
   relaxed in an outer loop: solve, set ``r_i`` to the mean squared residual, solve again
   (warm started), until the relative change of ``det R`` (``prod r_i^w_i``) is below ``tol``.
   The fixed point is a stationary point of ``ln det R`` on the continuity manifold, i.e. the
-  output-error maximum-likelihood optimum (the same one as :func:`~.engine.estimate` where
+  output-error maximum-likelihood optimum (the same one as :func:`~ffad_opt.identify.core.engine.estimate` where
   that converges), but each interval is short, so the optimisation never sees the
   exponential growth of the open-loop response.
 
 Node states start at the measured values of the states that are measured outputs, the other
 states from integrating each interval from the previous node guess.  The NLP, with exact
-derivatives assembled from per-interval blocks, is built in :mod:`.shooting_nlp`.
+derivatives assembled from per-interval blocks, is built in :mod:`.nlp`.
 
 **Standard errors** (the choice): the Gauss-Newton (Cramer-Rao) information of the
 *condensed* problem at the optimum.  The continuity constraints define the nodes as
@@ -65,7 +65,7 @@ _ACCEPTED = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Search_Direction_
 
 
 def _segment_of(prob, name: str, columns) -> ShootingSegment:
-    """One :class:`~.oeproblem.OEProblem` as a segment; ``columns[j]`` = global ``theta``
+    """One :class:`~ffad_opt.identify.core.oeproblem.OEProblem` as a segment; ``columns[j]`` = global ``theta``
     index of its local entry ``j``."""
     nf, nx0 = len(prob.p_idx), len(prob.x0_idx)
     x0_theta = [-1] * prob.model.nx
@@ -79,8 +79,8 @@ def _segment_of(prob, name: str, columns) -> ShootingSegment:
 
 
 def shooting_problem(prob) -> ShootingProblem:
-    """The :class:`ShootingProblem` of an :class:`~.oeproblem.OEProblem` (one segment) or a
-    :class:`~.segments.SegmentedProblem` (its segments, common parameters first)."""
+    """The :class:`ShootingProblem` of an :class:`~ffad_opt.identify.core.oeproblem.OEProblem` (one segment) or a
+    :class:`~ffad_opt.identify.core.segments.SegmentedProblem` (its segments, common parameters first)."""
     parts = getattr(prob, "segments", None)
     if parts is None:
         first, segs = prob, (_segment_of(prob, "record", np.arange(prob.n_theta)),)
@@ -114,12 +114,12 @@ def estimate_multiple_shooting(prob, start: Mapping[str, float] | None = None, *
                                node_interval: int = DEFAULT_NODE_INTERVAL, tol: float = 1e-4,
                                max_iter: int = 50, ipopt: Mapping | None = None) -> EstimationResult:
     """Multiple-shooting ML estimate on the output-error problem ``prob`` (an
-    :class:`~.oeproblem.OEProblem` or :class:`~.segments.SegmentedProblem`) from ``start``
+    :class:`~ffad_opt.identify.core.oeproblem.OEProblem` or :class:`~ffad_opt.identify.core.segments.SegmentedProblem`) from ``start``
     (values by name; the problem's defaults for the rest); see the module docstring.
 
     ``max_iter`` bounds the outer (R-relaxation) iterations; the result's ``iterations``
     counts them, ``n_evaluations`` the IPOPT iterations summed over all inner solves.
-    Statistics, warnings and residual diagnostics come from :func:`~.engine.finish` with the
+    Statistics, warnings and residual diagnostics come from :func:`~ffad_opt.identify.core.engine.finish` with the
     condensed sensitivities.
     """
     from ...core.engine import finish

@@ -1,4 +1,4 @@
-"""The multiple-shooting NLP of :mod:`.multiple_shooting`: the problem description
+"""The multiple-shooting NLP of :mod:`.estimate`: the problem description
 (:class:`ShootingSegment`, :class:`ShootingProblem`), its CasADi/IPOPT solver with
 structure-exploiting exact derivatives (:func:`build_nlp`), the node start guess
 (:func:`initial_nodes`) and the condensed output sensitivities
@@ -144,7 +144,7 @@ def _layout(sp: ShootingProblem, k: int) -> _Layout:
 def sample_step(model: OutputErrorModel, dt: float, substeps: int = 1) -> ca.Function:
     """``(x, uk, uk1, p) -> x_next`` over one sample interval: ``substeps`` RK4 steps with the
     input interpolated linearly (one step: the book's convention), as
-    :func:`~.sensitivity.sample_functions` does (expanded SX)."""
+    :func:`~ffad_opt.identify.core.sensitivity.sample_functions` does (expanded SX)."""
     if substeps == 1:
         return rk4_step(model, dt)
     sub = rk4_step(model, dt / substeps)

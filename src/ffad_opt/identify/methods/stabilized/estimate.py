@@ -5,12 +5,12 @@ state pulled towards the measurements after every output,
     x_k <- x_k + S (z_k - y_k),   then one RK4 step to x_{k+1},
 
 ``S`` a fixed gain (rows = states, columns = fitted outputs; TC9: ``[[0, 0.05, 0], [0, 0, 0]]``).
-It is the filter recursion of :mod:`.filter_recursion` with a constant gain, so the
+It is the filter recursion of :mod:`ffad_opt.identify.methods.filter_error.recursion` with a constant gain, so the
 sensitivities are exact: ``dx_k <- dx_k - S dy_k``.
 
-:class:`StabilizedSimulator` has the interface of :class:`~.simulator.Simulator` (bound to
+:class:`StabilizedSimulator` has the interface of :class:`~ffad_opt.identify.core.simulator.Simulator` (bound to
 one record's measured outputs), so the output-error machinery runs unchanged on it:
-:func:`~.oeproblem.setup` (``simulator=``), :func:`~.engine.estimate`, multistart,
+:func:`~ffad_opt.identify.core.oeproblem.setup` (``simulator=``), :func:`~ffad_opt.identify.core.engine.estimate`, multistart,
 segments (one simulator per segment).  :func:`estimate_stabilized` is the one-call form.
 The cost, ``det R`` of the stabilized residuals, is not comparable with the plain
 output-error cost.
@@ -97,7 +97,7 @@ def stabilized_simulator(model: OutputErrorModel, t, y_meas, gain, *, outputs: S
                          jit: bool = False) -> StabilizedSimulator:
     """Build the :class:`StabilizedSimulator` of one record: ``y_meas`` ``(N, len(outputs))``
     measured outputs, ``gain`` as :func:`gain_matrix`; ``wrt`` / ``n_extra`` as for
-    :func:`~.simulator.build_simulator` (the free parameters and estimated initial states)."""
+    :func:`~ffad_opt.identify.core.simulator.build_simulator` (the free parameters and estimated initial states)."""
     t = np.asarray(t, float).ravel()
     n = len(t)
     if n < 2:
@@ -123,7 +123,7 @@ def estimate_stabilized(model: OutputErrorModel, t, u, y_meas, free: Sequence[st
                         start: Mapping[str, float] | None = None, *, outputs: Sequence[str] | None = None,
                         estimate_x0: Sequence[str] = (), substeps: int = 1, jit: bool = False,
                         **estimate_kwargs):
-    """Stabilized output-error estimate: :func:`~.engine.estimate` on a
+    """Stabilized output-error estimate: :func:`~ffad_opt.identify.core.engine.estimate` on a
     :class:`StabilizedSimulator` (``method`` of the result: ``"stabilized"``; the optimizer,
     ``estimate_kwargs["method"]``, defaults to Gauss-Newton)."""
     from ...core.engine import estimate
@@ -140,8 +140,8 @@ OPTION_KEYS = ("gain",)
 
 
 def stabilized_problem(base, gain):
-    """The output-error problem ``base`` (:class:`~.oeproblem.OEProblem` or
-    :class:`~.segments.SegmentedProblem`) with every record's simulator replaced by its
+    """The output-error problem ``base`` (:class:`~ffad_opt.identify.core.oeproblem.OEProblem` or
+    :class:`~ffad_opt.identify.core.segments.SegmentedProblem`) with every record's simulator replaced by its
     :class:`StabilizedSimulator` (same free parameters, estimated initial states, substeps
     and compilation; ``gain`` as :func:`gain_matrix`, one for all segments)."""
     segs = getattr(base, "segments", None)

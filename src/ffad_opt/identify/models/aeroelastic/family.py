@@ -27,7 +27,7 @@
 
 Size: ~510 lines: the one module of this vehicle (issue 9: one module per vehicle), its model,
 the equilibrium initial state and simulator that depend on that model, and the log conversion;
-the problem assembly from options is :mod:`.ffad_problem`, the process noise :mod:`.ffad_noise`.
+the problem assembly from options is :mod:`.problem`, the process noise :mod:`.noise`.
 """
 from __future__ import annotations
 
@@ -171,7 +171,7 @@ def _equilibrium_function(model: OutputErrorModel, gamma0: float, keep_theta: bo
 
     ``alpha, eta1..3`` solve ``qdot = etaddot1..3 = 0`` with ``V, q, h`` from ``xg``,
     ``etadot = 0`` and ``theta = alpha + gamma0`` (or ``xg[theta]`` when ``keep_theta``);
-    ``steady(x, u0, p) -> x``: the timing elements' states at their steady state (``.ffad_timing``).
+    ``steady(x, u0, p) -> x``: the timing elements' states at their steady state (``.timing``).
     """
     nx, nu, npar = model.nx, model.nu, model.np
     modes = [int(s[3:]) for s in model.states if s.startswith("eta") and s[3:].isdigit()]   # 1..N

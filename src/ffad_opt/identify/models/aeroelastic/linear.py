@@ -27,14 +27,14 @@ Timing (:mod:`ffad_opt.timing`)
 
 The record
     ``[data]`` columns carry their unit (``{column = "accel_cb_fwd_mps2", unit = "m/s^2"}``,
-    :mod:`.record_units`: converted to ft/s^2, rad, rad/s, checked against the column name and
+    :mod:`ffad_opt.identify.problem_files.record_units`: converted to ft/s^2, rad, rad/s, checked against the column name and
     for plausibility); ``[reference] record = "deviations"`` (a record whose means are already
     removed, e.g. the source-conditioned one) or ``"absolute"`` (the trim input and the trim
     outputs of the start vehicle are subtracted); then the ``[conditioning]`` table
-    (:mod:`.conditioning`), if any, is applied to inputs and outputs alike.
+    (:mod:`ffad_opt.identify.problem_files.conditioning`), if any, is applied to inputs and outputs alike.
 
 Reported beside the estimate: per output the R^2 and Theil's inequality coefficient of the
-*simulated* output (:mod:`.fit_quality`), for every method (filter error: the deterministic
+*simulated* output (:mod:`ffad_opt.identify.core.fit_quality`), for every method (filter error: the deterministic
 simulation at its estimate, not the one-step prediction).
 """
 from __future__ import annotations

@@ -17,7 +17,7 @@ of its own is left to the user (``[fem] F88 = ...``).  Speed, pitch attitude and
 (``F11``, ``F33``, ``F11_11``) are kinematic or barely forced by a vertical gust.
 
 Start values: a tenth of the random walk of the measured increments,
-``0.1 std(diff z) / sqrt(dt)`` (:func:`~.filter_error.default_noise`) for alpha and q over all
+``0.1 std(diff z) / sqrt(dt)`` (:func:`~ffad_opt.identify.methods.filter_error.estimate.default_noise`) for alpha and q over all
 segments; the relaxation then scales them to the data.
 
 The gust state of :func:`ffad_gust_model` (:data:`GUST_MODELS`):
@@ -128,7 +128,7 @@ def scale_length_expression(h, scale_ft=None):
 
 
 def noise_units(states: Sequence[str]) -> dict[str, str]:
-    """``{F_ii: unit}`` for the model's states (names of :func:`~.filter_error.noise_name`)."""
+    """``{F_ii: unit}`` for the model's states (names of :func:`~ffad_opt.identify.methods.filter_error.estimate.noise_name`)."""
     return {noise_name(i): NOISE_UNITS.get(s, "state unit/s/sqrt(Hz)") for i, s in enumerate(states)}
 
 
@@ -151,7 +151,7 @@ def default_ffad_noise(states: Sequence[str], outputs: Sequence[str], Zs, dts) -
 
 
 def ffad_gust_model(vehicle, outputs=None, gust: str = DEFAULT_GUST, scale_ft=None):
-    """The identification model of :func:`~.ffad.ffad_model` (thrust input ``thrust_lbf``)
+    """The identification model of :func:`~.family.ffad_model` (thrust input ``thrust_lbf``)
     with a twelfth state, the vertical gust, entering the aerodynamics as ``alpha_g = w_g / V``
     exactly as in the simulation (:func:`ffad_opt.eom.build_gust_functions`).
 

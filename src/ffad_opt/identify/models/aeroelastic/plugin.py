@@ -2,8 +2,8 @@
 layout of ``--vehicle``) as a model plug-in of the group ``ffad_opt.models``, registered as
 ``ffad`` in ffad-opt's ``pyproject.toml``.  Its identification needs code a model file cannot
 hold (trim at the log's condition, equilibrium initial states, substeps, the gust state, the
-vehicle record), so the plug-in names the vehicle pipeline (:mod:`.ffad_problem`) and gives the
-default vehicle's :class:`~.model.OutputErrorModel` for library use (:func:`build`)."""
+vehicle record), so the plug-in names the vehicle pipeline (:mod:`.problem`) and gives the
+default vehicle's :class:`~ffad_opt.identify.core.model.OutputErrorModel` for library use (:func:`build`)."""
 from __future__ import annotations
 
 from ...problem_files.model_registry import ModelPlugin
@@ -12,7 +12,7 @@ __all__ = ["VEHICLE_FAMILY", "build"]
 
 
 def build(vehicle=None):
-    """The output-error model of ``vehicle`` (default the built-in ``ffad``; :func:`~.ffad.ffad_model`)."""
+    """The output-error model of ``vehicle`` (default the built-in ``ffad``; :func:`~.family.ffad_model`)."""
     from .family import ffad_model
 
     return ffad_model(vehicle)

@@ -1,6 +1,6 @@
 """An FFAD identification problem assembled from a flight log, a problem file and options.
 
-:func:`assemble_ffad_problem` decides what :func:`~ffad_opt.identify.models.aeroelastic.family.identify_log` is
+:func:`assemble_ffad_problem` decides what :func:`~.family.identify_log` is
 asked to do: the free set (given, else the problem file's, else :data:`DEFAULT_FREE`), start
 values and fixed values (only from an *explicit* problem file; with the implicit default
 problem the start values are the vehicle's), bounds, the fitted outputs (those of the problem
@@ -64,8 +64,8 @@ _MEASURED_BY = {"V": "airspeed", "h": "altitude", "theta": "theta", "q": "q"}
 
 @dataclass(frozen=True)
 class FFADProblem:
-    """The arguments of :func:`~ffad_opt.identify.models.aeroelastic.family.identify_log` that a problem file and
-    options decide (names in internal units, see :mod:`ffad_opt.identify.models.aeroelastic.family`)."""
+    """The arguments of :func:`~.family.identify_log` that a problem file and
+    options decide (names in internal units, see :mod:`.family`)."""
 
     free: tuple[str, ...]
     start: dict
@@ -157,8 +157,8 @@ def use_jit(jit: str, n_samples: int, n_theta: int) -> bool:
 
 def parameter_units(vehicle, gust: str | None = None) -> dict[str, str]:
     """Unit of every estimable name: vehicle parameters, ``x0_<state>``, ``bias_<output>``,
-    process noise ``F<i><i>`` (filter error, :mod:`.ffad_noise`; ``F12_12`` in the unit of the
-    ``gust`` form, default :data:`.ffad_noise.DEFAULT_GUST`)."""
+    process noise ``F<i><i>`` (filter error, :mod:`.noise`; ``F12_12`` in the unit of the
+    ``gust`` form, default :data:`.noise.DEFAULT_GUST`)."""
     from ffad_opt.eom import STATE_NAMES, STATE_UNITS
 
     from .noise import DEFAULT_GUST, DRYDEN_STATE, GUST_STATE, gust_state_name, noise_units
@@ -185,7 +185,7 @@ def identify_ffad(log, vehicle, spec=None, *, explicit: bool = False,
                   progress=None) -> tuple[FFADIdentification, FFADProblem, bool]:
     """Read the FFAD flight log ``log`` (path, or a :class:`~ffad_opt.flightlog.FlightLog`),
     assemble the problem (:func:`assemble_ffad_problem`) and run
-    :func:`~ffad_opt.identify.models.aeroelastic.family.identify_log`.
+    :func:`~.family.identify_log`.
 
     Settings left at None come from ``spec`` (else the engine's defaults: 50 iterations, tol
     1e-4, Gauss-Newton; equilibrium initial state).  ``method`` is the optimizer,
@@ -233,7 +233,7 @@ class FFADLogsIdentification:
     start: dict
     compiled: bool
     notes: tuple[str, ...] = ()
-    #: the gust-state form (:data:`.ffad_noise.GUST_MODELS`) or None (no gust state), and the
+    #: the gust-state form (:data:`.noise.GUST_MODELS`) or None (no gust state), and the
     #: fixed scale length (ft) of a Dryden gust (None: L_w(h) of MIL-HDBK-1797)
     gust: str | None = None
     gust_scale_ft: float | None = None
@@ -320,31 +320,31 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
     """Output-error estimate of the common vehicle parameters ``free`` from several FFAD logs
     (paths or :class:`~ffad_opt.flightlog.FlightLog` s), each flown at its own condition.
 
-    Every log is a segment of one :class:`~.segments.SegmentedProblem`: its own
-    parameter-consistent equilibrium initial state at its first sample (:mod:`.ffad`), its own
+    Every log is a segment of one :class:`~ffad_opt.identify.core.segments.SegmentedProblem`: its own
+    parameter-consistent equilibrium initial state at its first sample (:mod:`.family`), its own
     estimated initial airspeed and altitude (``x0_V[<log>]``, ``x0_h[<log>]``) and biases,
     one noise covariance ``R`` for all.  The logs must have a thrust channel (a held thrust
     would be a per-log unknown).  ``simulators`` (a dict, filled and reused) caches the
     segment simulators by ``(dt, samples)``.  The result has the Cramer-Rao and the
-    colour-corrected covariance (:func:`~.engine.estimate_problem`).
+    colour-corrected covariance (:func:`~ffad_opt.identify.core.engine.estimate_problem`).
 
     ``method``: ``"oem"`` (output error) or any method of :mod:`.methods` with its
     ``method_options`` table.  ``"fem"`` (filter error, for turbulent logs): common parameters,
     process noise ``F`` and ``R``, per log its equilibrium initial state (exact sensitivities)
     and its own steady-state gain.  ``gust_state`` (default: with ``"fem"``) adds the vertical
-    gust as a state (:func:`.ffad_noise.ffad_gust_model`), its initial value estimated per log
+    gust as a state (:func:`.noise.ffad_gust_model`), its initial value estimated per log
     (``x0_w_gn[<log>]``) and its process noise ``F12_12`` free (unless ``method_options`` give
     ``F`` entries); ``gust`` (or ``method_options["gust"]``; default ``"dryden"``) its form:
     ``"dryden"`` (first order, time constant ``L_w / V``, ``F12_12`` = sigma_w in ft/s; the
     initial pitch attitude ``x0_theta[<log>]`` estimated too; ``method_options["gust_scale_ft"]``
     fixes ``L_w``) or ``"random-walk"`` (``x0_w_g``, ``F12_12`` in ft/s^2/sqrt(Hz), the
     model before issue 14).  Without a gust state the ``F`` defaults are
-    :func:`.ffad_noise.default_ffad_noise` (``F22`` on alpha_dot, ``F44`` on q_dot).
+    :func:`.noise.default_ffad_noise` (``F22`` on alpha_dot, ``F44`` on q_dot).
 
     ``information_at`` (every estimated quantity by name, e.g. an estimate's values with some
     more ``free`` parameters at their vehicle values): no estimate; the problem is built and
     ``(names, M)`` returned, the information matrix at that point with the noise covariance
-    ``information_R`` (:func:`.consider.information_matrix`; what the consider covariance uses).
+    ``information_R`` (:func:`ffad_opt.identify.core.consider.information_matrix`; what the consider covariance uses).
     """
     import time
 

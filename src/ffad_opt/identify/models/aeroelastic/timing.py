@@ -1,5 +1,5 @@
 """The timing elements (:mod:`ffad_opt.timing`) in an FFAD identification: which are active for a
-log, their start values and bounds when freed, and the wrapped :class:`~.model.OutputErrorModel`.
+log, their start values and bounds when freed, and the wrapped :class:`~ffad_opt.identify.core.model.OutputErrorModel`.
 
 * Output elements (output delay, sensor filter per sensor group) act on every log.
 * Input elements (servo, input delay) act only when the log's surface columns are *commands*
