@@ -43,7 +43,7 @@ def main(argv=None) -> int:
     from ffad_opt.flightlog import FlightLog, parse_column
     from ffad_opt.flutter.sensitivity import BoundarySensitivity, ResolveProblem, resolve_points
     from ffad_opt.envelope import predict_flutter, _boundary
-    from ffad_opt.identify.models.aeroelastic.consider import consider_sensitivity, considered_names
+    from ffad_opt.identify.core.consider import consider_sensitivity, considered_names
     from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
     from ffad_opt.units import FPS_TO_KT
     from ffad_opt.vehicle import load_vehicle

@@ -68,7 +68,7 @@ def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True) ->
     from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_flutter, truth_vehicle
     from ffad_opt.envelope import predict_flutter
     from ffad_opt.identify.core.adequacy import ffad_adequacy
-    from ffad_opt.identify.models.aeroelastic.consider import consider_sensitivity, considered_names
+    from ffad_opt.identify.core.consider import consider_sensitivity, considered_names
     from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
     from ffad_opt.vehicle import load_vehicle
 

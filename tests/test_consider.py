@@ -2,7 +2,7 @@
 parameters held fixed, and the considered share of a flutter interval.
 
 Oracles:
-* ``D = d theta_hat / d c`` (:func:`ffad_opt.identify.models.aeroelastic.consider.consider_sensitivity`, one
+* ``D = d theta_hat / d c`` (:func:`ffad_opt.identify.core.consider.consider_sensitivity`, one
   information matrix at the estimate) against central differences of the estimate made again
   with ``c`` moved by +-0.2 prior sd (a calm 2-log output-error campaign, converged to 1e-9:
   the re-estimates are exact to far below the tolerance).  Tolerance 3 % of the column for a
@@ -94,7 +94,7 @@ def ident():
 
 
 def test_consider_sensitivity_matches_re_estimation(ident):
-    from ffad_opt.identify.models.aeroelastic.consider import consider_sensitivity
+    from ffad_opt.identify.core.consider import consider_sensitivity
     from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
 
     logs, base, sims, res = ident
@@ -119,7 +119,7 @@ def test_considered_variance_matches_monte_carlo_over_the_priors(ident):
     from ffad_opt.flutter import FlutterSolver
     from ffad_opt.eom import build_model
     from ffad_opt.flutter.sensitivity import BoundarySensitivity, ResolveProblem, resolve_points
-    from ffad_opt.identify.models.aeroelastic.consider import consider_sensitivity
+    from ffad_opt.identify.core.consider import consider_sensitivity
     from ffad_opt.units import FPS_TO_KT
 
     logs, base, sims, res = ident

@@ -24,6 +24,16 @@ def add_arguments(p) -> None:
     p.add_argument("--method", choices=("auto", "oem", "fem"), default="auto",
                    help="identification method: output error, filter error (process noise: the gust as a "
                         "state), or auto (default: fem when the logs' sidecars record turbulence, else oem)")
+    p.add_argument("--auto-structure", action="store_true",
+                   help="when a step's identification is inadequate, try the timing elements (servo_tau_s, "
+                        "input_delay_s on logs of commands; output_delay_<group>_s, sensor_filter_<group>_hz) "
+                        "and keep those the likelihood-ratio test supports (level 0.01 per round)")
+    p.add_argument("--modal-estimates", action="store_true",
+                   help="also estimate frequency and damping of the flutter-relevant modes straight from each "
+                        "record (subspace identification, jackknife intervals) and print them beside the model's")
+    p.add_argument("--classical-from", choices=("model", "record"), default="model",
+                   help="roots the classical damping / flutter-margin extrapolations use: each log's identified "
+                        "model (default) or the record's model-free estimates (implies --modal-estimates)")
     p.add_argument("--no-consider", action="store_true",
                    help="intervals from the estimates' covariance only (default: they also include the vehicle "
                         "parameters with a prior in the vehicle file that are not free: consider covariance)")
@@ -60,6 +70,9 @@ def run(args) -> int:
     free = parse_names(args.free, "--free")
     design_opts = [o for o in ("next_airspeed_kt", "next_duration_s", "surfaces", "max_accel_g", "design_out")
                    if getattr(args, o) is not None]
+    if args.design_next and args.auto_structure:
+        raise InputError("--design-next cannot be combined with --auto-structure (the design's model has no timing "
+                         "elements)")
     if design_opts and not args.design_next:
         raise InputError(f"--{design_opts[0].replace('_', '-')} applies to --design-next only")
     if args.max_iter < 1:
@@ -91,7 +104,9 @@ def run(args) -> int:
         env = envelope(args.logs, vehicle, free, altitude_ft=args.altitude_ft, confidence=args.confidence,
                        covariance=args.covariance, speed_range_kt=speed,
                        identify_options={"max_iter": args.max_iter, "method": args.method}, progress=bar,
-                       accept_unconverged=args.accept_unconverged, consider=not args.no_consider)
+                       accept_unconverged=args.accept_unconverged, consider=not args.no_consider,
+                       auto_structure=args.auto_structure, modal_estimates=args.modal_estimates,
+                       classical_from=args.classical_from)
     finally:
         if bar is not None:
             bar.close()

@@ -30,7 +30,7 @@ MOVED_MODULES: Mapping[str, str] = {
     "statistics": "core.statistics", "diagnostics": "core.diagnostics", "results": "core.results",
     "protocol": "core.protocol", "segments": "core.segments", "stability": "core.stability",
     "adequacy": "core.adequacy", "report": "core.report", "plots": "core.plots",
-    "consider": "models.aeroelastic.consider", "fit_quality": "core.fit_quality",
+    "consider": "core.consider", "fit_quality": "core.fit_quality",
     "linear_simulator": "core.linear_simulator", "filter_error": "methods.filter_error.estimate",
     "filter_setup": "methods.filter_error.setup", "filter_problem": "methods.filter_error.problem",
     "filter_relaxation": "methods.filter_error.relaxation",
@@ -48,7 +48,8 @@ MOVED_MODULES: Mapping[str, str] = {
     "ffad": "models.aeroelastic.family", "ffad_problem": "models.aeroelastic.problem",
     "ffad_noise": "models.aeroelastic.noise", "ffad_timing": "models.aeroelastic.timing",
     "vehicle_family": "models.aeroelastic.plugin", "vehicle_linear": "models.aeroelastic.linear",
-    "reference_cases": "models.reference_cases",
+    "reference_cases": "models.reference_cases", "information": "core.information",
+    "structure_choice": "models.aeroelastic.structure_choice",
 }
 
 

@@ -18,10 +18,6 @@ information matrix of the problem with ``theta`` and ``c`` both free, evaluated 
 partitioned.  The considered covariance of the estimates is ``D P_c D^T`` (``P_c`` the prior
 covariance, diagonal); :mod:`ffad_opt.envelope` adds the direct effect of ``c`` on the flutter
 speed.  Pure functions; the estimate itself is not changed.
-
-``D`` of a joint identification of the aeroelastic vehicle family (logs, vehicle priors) is
-:func:`ffad_opt.identify.models.aeroelastic.consider.consider_sensitivity`; this module is the
-model-generic part (the information matrix of any estimation problem).
 """
 from __future__ import annotations
 
@@ -30,7 +26,9 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["ConsiderSensitivity", "considered_names", "information_matrix"]
+from .information import information_matrix  # noqa: F401 (re-exported: the consider module's own entry)
+
+__all__ = ["ConsiderSensitivity", "considered_names", "information_matrix", "consider_sensitivity"]
 
 
 @dataclass(frozen=True)
@@ -64,45 +62,34 @@ def considered_names(vehicle, free: Sequence[str]) -> tuple:
     return tuple(n for n in vehicle.parameter_names if n in pri and n not in free)
 
 
-def information_matrix(prob, method: str, at: Mapping[str, float], R=None, fem_options: Mapping | None = None):
-    """``(names, M)``: the information matrix of ``prob`` (an output-error problem,
-    :mod:`.segments`; with ``method == "fem"`` its filter-error problem with the ``[fem]`` table
-    ``fem_options``, :func:`ffad_opt.identify.methods.filter_error.estimate.fem_problem`) at the point ``at`` (every estimated
-    quantity by name; ``F`` entries as standard deviations) with the noise covariance ``R``
-    (variances per output, or its diagonal matrix; None: the residual variances at ``at``).
-    Output error: ``sum S' W R^-1 S`` with the problem's output weights ``W``; filter error: the
-    innovations' (:meth:`FilterProblem.information`).  This is the Gauss-Newton (Fisher) form:
-    it leaves out the residual curvature ``sum e' W d2y/dtheta dc``, which vanishes with white
-    residuals as N grows but is not nothing on a short record (tests/test_consider.py: the
-    estimate's shift with a wing accelerometer's modal deflection 15 % off on two calm 10 s
-    logs, with a damping or a generalized mass within 3 %)."""
-    from .statistics import normal_equations, residual_stats
+def consider_sensitivity(ident, logs, vehicle, free: Sequence[str], considered: Sequence[str],
+                         identify_options: Mapping | None = None, simulators: dict | None = None
+                         ) -> ConsiderSensitivity | None:
+    """:class:`ConsiderSensitivity` of the joint FFAD identification ``ident``
+    (:class:`~ffad_opt.identify.models.aeroelastic.problem.FFADLogsIdentification` from ``logs`` with ``free`` and the
+    ``identify_options`` it was made with) for the ``considered`` parameters (at their
+    ``vehicle`` values, priors ``vehicle.priors``); None when there are none."""
+    from ..models.aeroelastic.problem import identify_ffad_logs
 
-    r = None if R is None else np.asarray(R, float)
-    if r is not None and r.ndim == 2:
-        r = np.diag(r).copy()
-    if method == "fem":
-        from ..methods.filter_error.estimate import fem_problem
-
-        fp = fem_problem(prob, fem_options)
-        fp.reset(r)
-        theta = fp.start_vector(dict(at))
-        _missing(theta, fp.names)
-        if r is None:
-            fp.ensure_R(theta) if hasattr(fp, "ensure_R") else None
-        return tuple(fp.names), fp.relaxation.information(theta)
-    theta = np.asarray(prob.start_vector(dict(at)), float)
-    _missing(theta, prob.names)
-    Y, dY = prob.simulate_sens(theta)
-    E, r_res, _ = residual_stats(prob.Z, Y, prob.cost_weights)
-    rr = r_res if r is None else r
-    M, _ = normal_equations(dY, E, np.asarray(prob.weights, float) / rr)
-    return tuple(prob.names), M
-
-
-def _missing(theta, names):
-    from ffad_opt.errors import IdentificationError
-
-    bad = [n for n, v in zip(names, theta) if not np.isfinite(v)]
-    if bad:
-        raise IdentificationError(f"information matrix: no value for {', '.join(bad)}")
+    considered = tuple(considered)
+    if not considered:
+        return None
+    free = tuple(free)
+    res = ident.result
+    at = {**dict(zip(res.names, map(float, res.values))), **{c: float(vehicle.params[c]) for c in considered}}
+    opts = {k: v for k, v in dict(identify_options or {}).items() if k not in ("max_iter", "tol", "optimizer")}
+    names, M = identify_ffad_logs(logs, vehicle, free=free + considered, simulators=simulators,
+                                  information_at=at, information_R=res.R, **opts)
+    names = list(names)
+    ic = [names.index(c) for c in considered]
+    it = [i for i in range(len(names)) if i not in set(ic)]
+    Mtt, Mtc = M[np.ix_(it, it)], M[np.ix_(it, ic)]
+    try:
+        D = -np.linalg.solve(Mtt, Mtc)
+    except np.linalg.LinAlgError:
+        D = -np.linalg.lstsq(Mtt, Mtc, rcond=None)[0]
+    vfree = tuple(f for f in free if f in vehicle.params)   # timing elements are not flutter parameters
+    rows = [it.index(names.index(f)) for f in vfree]
+    pri = dict(vehicle.priors)
+    return ConsiderSensitivity(vfree, considered, np.array([float(pri[c]) for c in considered]), D[rows, :],
+                               {c: dict(vehicle.prior_sources).get(c, "") for c in considered})
