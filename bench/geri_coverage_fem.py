@@ -47,9 +47,9 @@ def _setup(tmp: Path):
     and the trim outputs, from a probe record with the raw record's commands."""
     import pandas as pd
 
-    from ffad_opt.identify.linear_simulator import delayed
-    from ffad_opt.identify.problem import load_problem
-    from ffad_opt.identify.vehicle_linear import identify_linear
+    from ffad_opt.identify.core.linear_simulator import delayed
+    from ffad_opt.identify.problem_files.problem import load_problem
+    from ffad_opt.identify.models.aeroelastic.linear import identify_linear
 
     raw = pd.read_csv(T.RAW)
     n = len(raw)
@@ -76,7 +76,7 @@ def _setup(tmp: Path):
 
 
 def _record(tmp: Path, seed: int, frame, model, A, B, C, D, U, trim) -> Path:
-    from ffad_opt.identify.linear_simulator import discretize
+    from ffad_opt.identify.core.linear_simulator import discretize
 
     nx, n = len(A), len(U)
     Phi, G1, G2 = discretize(A, B, T.DT)

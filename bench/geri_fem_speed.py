@@ -1,5 +1,5 @@
 """Speed of the Geri filter-error recursion: the exact-discretisation record of
-identify/linear_filter.py against the RK4 record of identify/filter_recursion.py (the path
+identify/methods/filter_error/linear.py against the RK4 record of identify/methods/filter_error/recursion.py (the path
 ``--method fem`` took on the vehicle-linear model before; 7 RK4 substeps per sample for the
 sensor filters, a CasADi ``mapaccum`` over the record), in the same run, on the problem of
 problems/geri/raw-mode1-fem.toml (1879 samples, 28 states, 19 sensitivity columns).
@@ -32,8 +32,8 @@ class _Captured(Exception):
 def _oe_problem():
     """The output-error problem ``--method fem`` builds its filter problem from."""
     from ffad_opt.identify import methods
-    from ffad_opt.identify.problem import load_problem
-    from ffad_opt.identify.vehicle_linear import identify_linear
+    from ffad_opt.identify.problem_files.problem import load_problem
+    from ffad_opt.identify.models.aeroelastic.linear import identify_linear
     from ffad_opt.vehicle import load_vehicle
 
     got = {}
@@ -54,7 +54,7 @@ def _oe_problem():
 
 
 def main() -> int:
-    from ffad_opt.identify.filter_setup import filter_problem_from
+    from ffad_opt.identify.methods.filter_error.setup import filter_problem_from
 
     base = _oe_problem()
     noise = {"F22": 0.02}

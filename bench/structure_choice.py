@@ -1,4 +1,4 @@
-"""Structure choice (``--auto-structure``, ``ffad_opt.identify.structure_choice``): how often the
+"""Structure choice (``--auto-structure``, ``ffad_opt.identify.models.aeroelastic.structure_choice``): how often the
 likelihood-ratio forward selection chooses the element the truth has, how well it recovers
 it, and how often it adds an element to the true model (seeded).
 
@@ -37,9 +37,9 @@ FREE = ("C_Q1_alpha", "zeta1", "omega1")
 
 def one(truth: dict, seed: int, tmp: Path, always: bool):
     from ffad_opt.flightlog import read_log
-    from ffad_opt.identify.ffad_problem import identify_ffad_logs
-    from ffad_opt.identify.adequacy import ffad_adequacy
-    from ffad_opt.identify.structure_choice import candidates, choose_structure
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
+    from ffad_opt.identify.core.adequacy import ffad_adequacy
+    from ffad_opt.identify.models.aeroelastic.structure_choice import candidates, choose_structure
     from ffad_opt.simulate import simulate
     from ffad_opt.vehicle import load_vehicle
 

@@ -1,4 +1,4 @@
-"""Structure choice (``ffad_opt.identify.structure_choice``, ``--auto-structure``): the
+"""Structure choice (``ffad_opt.identify.models.aeroelastic.structure_choice``, ``--auto-structure``): the
 likelihood-ratio arithmetic and the forward selection on synthetic fits, and on simulated FFAD
 logs of surface commands: a servo lag of 0.02 s is chosen and recovered, the true model gets
 nothing (the false-choice rate over seeds is ``bench/structure_choice.py``)."""
@@ -14,7 +14,7 @@ import pytest
 from scipy import stats
 
 from ffad_opt.cli import main
-from ffad_opt.identify import structure_choice as sc
+from ffad_opt.identify.models.aeroelastic import structure_choice as sc
 
 FREE = "C_Q1_alpha,zeta1,omega1"
 
@@ -143,8 +143,8 @@ def test_identify_auto_structure_adds_nothing_to_the_true_model(logs, capsys):
     text = capsys.readouterr().out
     assert rc == 0 and "structure choice" in text and "nothing tried: the model is adequate" in text
     from ffad_opt.flightlog import read_log
-    from ffad_opt.identify.adequacy import ffad_adequacy
-    from ffad_opt.identify.ffad_problem import identify_ffad_logs
+    from ffad_opt.identify.core.adequacy import ffad_adequacy
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
     from ffad_opt.vehicle import load_vehicle
 
     veh = load_vehicle("ffad")
