@@ -260,3 +260,15 @@ def test_the_repository_uses_the_new_paths():
     pyproject = (root / "pyproject.toml").read_text(encoding="utf-8")
     assert "ffad_opt.identify.models.aeroelastic.plugin:VEHICLE_FAMILY" in pyproject
     assert bad == []
+
+
+def test_every_package_is_installed_by_pyproject():
+    """A non-editable ``pip install .`` installs only the packages pyproject.toml lists: every
+    package directory under src/ffad_opt must be there (the sub-packages of issues 15 and 17
+    were missing, so only an editable install worked)."""
+    import tomllib
+
+    listed = set(tomllib.loads((SRC.parent.parent / "pyproject.toml").read_text(encoding="utf-8"))
+                 ["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(SRC.parent).parts) for p in SRC.rglob("__init__.py")}
+    assert found - listed == set()
