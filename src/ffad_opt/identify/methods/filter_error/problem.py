@@ -43,7 +43,7 @@ import numpy as np
 from ffad_opt.errors import IdentificationError
 
 from .recursion import FilterRecord
-from .relaxation import Relaxation
+from .relaxation import Relaxation, RelaxationHooks
 from ...core.model import OutputErrorModel
 from ...core.oeproblem import names_error
 from .riccati import gain_derivatives, steady_state_gain
@@ -81,7 +81,7 @@ class FilterGain:
 
 
 @dataclass(frozen=True)
-class FilterProblem:
+class FilterProblem(RelaxationHooks):
     """A filter-error estimation problem (implements :class:`~ffad_opt.identify.core.protocol.EstimationProblem`
     with the ``relax`` / ``step_constraint`` hooks of its :attr:`relaxation`).
     Holds the current filter ``R`` (the relaxation state): :meth:`reset` before reusing it for
@@ -129,24 +129,7 @@ class FilterProblem:
         self._state.clear()
         self.relaxation.reset(R)
 
-    # --- the relaxation (composition: :attr:`relaxation`, a :class:`~.relaxation.Relaxation`) ---
-    @property
-    def R(self) -> np.ndarray | None:
-        """Diagonal of the innovation covariance the filter gain uses now (None before the first
-        simulation)."""
-        return self.relaxation.R
-
-    def current_R(self) -> np.ndarray:
-        """The filter ``R`` now (:meth:`.relaxation.Relaxation.current_R`)."""
-        return self.relaxation.current_R()
-
-    def relax(self, theta, r) -> np.ndarray | None:
-        """The engine's ``relax`` hook (:meth:`.relaxation.Relaxation.relax`)."""
-        return self.relaxation.relax(theta, r)
-
-    def step_constraint(self, theta, d) -> np.ndarray:
-        """The engine's ``step_constraint`` hook (:meth:`.relaxation.Relaxation.step_constraint`)."""
-        return self.relaxation.step_constraint(theta, d)
+    # the relaxation hooks R, current_R, relax, step_constraint: RelaxationHooks (composition)
 
     # --- protocol members ---------------------------------------------------------------
     @property

@@ -31,7 +31,7 @@ from ffad_opt.errors import IdentificationError, InputError
 
 from ...core.statistics import normal_equations, scaled
 
-__all__ = ["FilterHost", "Relaxation", "constraint_projection"]
+__all__ = ["FilterHost", "Relaxation", "RelaxationHooks", "constraint_projection"]
 
 
 def constraint_projection(M, Gc, s) -> np.ndarray:
@@ -291,3 +291,28 @@ class Relaxation:
         if not np.any(viol):
             return d
         return d + constraint_projection(self.information(theta), g.gradKC[viol], s[viol])
+
+
+class RelaxationHooks:
+    """The engine's hooks of a filter-error problem that holds its :class:`Relaxation` as
+    ``self.relaxation`` (composition; the host's only requirement here): ``R``, ``current_R``,
+    ``relax`` and ``step_constraint`` forward to it.  Shared by the one-record and the segmented
+    problem."""
+
+    @property
+    def R(self) -> np.ndarray | None:
+        """Diagonal of the innovation covariance the filter gain uses now (None before the first
+        simulation)."""
+        return self.relaxation.R
+
+    def current_R(self) -> np.ndarray:
+        """The filter ``R`` now (:meth:`.relaxation.Relaxation.current_R`)."""
+        return self.relaxation.current_R()
+
+    def relax(self, theta, r) -> np.ndarray | None:
+        """The engine's ``relax`` hook (:meth:`.relaxation.Relaxation.relax`)."""
+        return self.relaxation.relax(theta, r)
+
+    def step_constraint(self, theta, d) -> np.ndarray:
+        """The engine's ``step_constraint`` hook (:meth:`.relaxation.Relaxation.step_constraint`)."""
+        return self.relaxation.step_constraint(theta, d)

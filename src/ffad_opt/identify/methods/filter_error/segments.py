@@ -27,7 +27,7 @@ import numpy as np
 from ffad_opt.errors import IdentificationError
 
 from .problem import NOISE_KIND, FilterGain, FilterProblem, all_noise_names
-from .relaxation import Relaxation
+from .relaxation import Relaxation, RelaxationHooks
 from .setup import default_noise, filter_problem_from
 from ...core.oeproblem import names_error
 from ...core.segments import segment_name, stack_sensitivities
@@ -35,7 +35,7 @@ from ...core.segments import segment_name, stack_sensitivities
 __all__ = ["SegmentedFilterProblem", "segmented_filter_problem"]
 
 
-class SegmentedFilterProblem:
+class SegmentedFilterProblem(RelaxationHooks):
     """Filter-error problem of several segments (see the module docstring); implements
     :class:`~ffad_opt.identify.core.protocol.EstimationProblem` with the ``relax`` / ``step_constraint`` hooks and
     the members :func:`~.estimate.estimate_filter_problem` uses."""
@@ -101,24 +101,7 @@ class SegmentedFilterProblem:
         for p in self.parts:
             p.reset(R)
 
-    # --- the relaxation (composition: :attr:`relaxation`, a :class:`~.relaxation.Relaxation`) ---
-    @property
-    def R(self) -> np.ndarray | None:
-        """Diagonal of the innovation covariance the filter gain uses now (None before the first
-        simulation)."""
-        return self.relaxation.R
-
-    def current_R(self) -> np.ndarray:
-        """The filter ``R`` now (:meth:`.relaxation.Relaxation.current_R`)."""
-        return self.relaxation.current_R()
-
-    def relax(self, theta, r) -> np.ndarray | None:
-        """The engine's ``relax`` hook (:meth:`.relaxation.Relaxation.relax`)."""
-        return self.relaxation.relax(theta, r)
-
-    def step_constraint(self, theta, d) -> np.ndarray:
-        """The engine's ``step_constraint`` hook (:meth:`.relaxation.Relaxation.step_constraint`)."""
-        return self.relaxation.step_constraint(theta, d)
+    # the relaxation hooks R, current_R, relax, step_constraint: RelaxationHooks (composition)
 
     def _sync(self) -> None:
         """Give every segment the common filter ``R`` (their gains use it)."""
