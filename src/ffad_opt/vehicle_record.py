@@ -41,6 +41,7 @@ from pathlib import Path
 from typing import Mapping, Sequence
 
 from ffad_opt.errors import InputError, VehicleDataError
+from ffad_opt.json_files import read_json_object
 from ffad_opt.vehicle import PARAMETER_NAMES, Vehicle, load_vehicle
 
 __all__ = ["RECORD_KEY", "parameters_sha256", "file_sha256", "vehicle_record", "identified_vehicle",
@@ -199,14 +200,7 @@ def identified_vehicle(doc: Mapping, vehicle: Vehicle, given: str, where: str) -
 def read_identified_vehicle(path, vehicle: Vehicle, given: str) -> tuple[Vehicle, dict]:
     """:func:`identified_vehicle` of the ``identify --json`` file ``path`` (``--identified``)."""
     where = f"--identified {path}"
-    try:
-        doc = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise InputError(f"{where}: cannot read ({exc.strerror or exc})") from None
-    except (ValueError, UnicodeDecodeError, RecursionError) as exc:
-        raise InputError(f"{where}: not a JSON file ({type(exc).__name__})") from None
-    if not isinstance(doc, dict):
-        raise InputError(f"{where}: expected the JSON object written by identify --json")
+    doc = read_json_object(path, where, "the JSON object written by identify --json")
     return identified_vehicle(doc, vehicle, given, where)
 
 

@@ -31,11 +31,11 @@ from __future__ import annotations
 import json
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from ffad_opt.errors import InputError
+from ffad_opt.json_files import read_json_object
 
 __all__ = ["FORMAT", "Excitation", "read_excitation", "raptrs_config", "window_samples"]
 
@@ -116,13 +116,8 @@ def _num(v, where: str) -> float:
 def read_excitation(path, valid_surfaces=None) -> Excitation:
     """Read an excitation file (module doc); anything malformed is one :class:`InputError` line."""
     where = f"--excitation {path}"
-    try:
-        doc = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise InputError(f"{where}: cannot read ({exc.strerror or exc})") from None
-    except (ValueError, UnicodeDecodeError, RecursionError) as exc:
-        raise InputError(f"{where}: not a JSON file ({type(exc).__name__})") from None
-    if not isinstance(doc, dict) or doc.get("format") != FORMAT:
+    doc = read_json_object(path, where, f"an excitation file (\"format\": \"{FORMAT}\"; written by design-input)")
+    if doc.get("format") != FORMAT:
         raise InputError(f"{where}: not an excitation file (no \"format\": \"{FORMAT}\"; written by design-input)")
     if doc.get("version") != VERSION:
         raise InputError(f"{where}: excitation file version {doc.get('version')!r}, this tool reads {VERSION}")

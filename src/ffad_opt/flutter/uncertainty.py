@@ -29,16 +29,15 @@ file, the delta method, the Monte Carlo draws and the result share ``IdentifiedP
 """
 from __future__ import annotations
 
-import json
 import math
 from dataclasses import dataclass, field, replace
-from pathlib import Path
 
 import numpy as np
 
 from ffad_opt import atmosphere
 from ffad_opt.distributed import chunk_ranges, map_tasks, task_rng
 from ffad_opt.errors import InputError
+from ffad_opt.json_files import read_json_object
 from ffad_opt.units import FPS_TO_KT
 from ffad_opt.vehicle import PARAMETER_NAMES
 
@@ -202,16 +201,7 @@ def read_identified(path, vehicle_name: str, kind: str = "corrected",
     if kind not in COVARIANCE_KINDS:
         raise InputError(f"--covariance {kind!r}: choose {' or '.join(COVARIANCE_KINDS)}")
     key = COVARIANCE_KINDS[kind]
-    try:
-        doc = json.loads(Path(path).read_text())
-    except OSError as exc:
-        raise InputError(f"{where}: cannot read ({exc.strerror or exc})") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise InputError(f"{where}: not a JSON file ({exc})") from None
-    except RecursionError:   # nested too deeply for the decoder
-        raise InputError(f"{where}: not a JSON file (nested too deeply)") from None
-    if not isinstance(doc, dict):
-        raise InputError(f"{where}: expected the JSON object written by identify --json")
+    doc = read_json_object(path, where, "the JSON object written by identify --json")
     model = doc.get("model")
     if model is not None and model not in ("ffad", "vehicle-linear"):
         raise InputError(f"{where}: identified on model {model!r}, not a vehicle of the FFAD family")
