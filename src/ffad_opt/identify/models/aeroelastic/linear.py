@@ -202,18 +202,11 @@ def timed_linear_model(base, values: Mapping[str, float], free, dt: float, comma
     values = T.check_values({k: v for k, v in values.items() if k in names}, surfaces, "timing")
     free_t = [f for f in free if f in names]
     notes = []
-    input_names = {n for n in names if n.startswith(("servo_", "input_delay"))}
     if not commands:
-        bad = [f for f in free_t if f in input_names]
-        if bad:
-            raise IdentificationError(
-                f"{', '.join(bad)}: the record's surface columns are deflections (reference.surface_columns), so "
-                "servo and input-delay elements do not act on it; free output elements only, or fit a record of "
-                "commands")
-        on = sorted(k for k in input_names if values.get(k, 0.0) > 0)
-        if on:
-            notes.append(f"{', '.join(on)} not applied: the record's surface columns are deflections")
-        values = {k: (0.0 if k in input_names else v) for k, v in values.items()}
+        from .timing import without_input_elements
+
+        values = without_input_elements(values, free_t, names, notes, "the record's surface columns are "
+                                        "deflections", " (reference.surface_columns)", "fit a record of commands")
     delays = {}
     for sname in surfaces:
         d = T.specific_name("input_delay_s", sname)

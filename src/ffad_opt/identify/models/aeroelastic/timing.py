@@ -23,7 +23,7 @@ from ffad_opt.errors import IdentificationError
 
 from ...core.model import OutputErrorModel
 
-__all__ = ["TimingSetup", "timing_setup", "with_timing", "is_timing_name"]
+__all__ = ["TimingSetup", "timing_setup", "with_timing", "is_timing_name", "without_input_elements"]
 
 
 def is_timing_name(name: str, surfaces: Sequence[str]) -> bool:
@@ -52,6 +52,23 @@ class TimingSetup:
         return max(1, int(math.ceil(w * dt / _timing.STEP_OMEGA_H)))
 
 
+def without_input_elements(values: Mapping[str, float], free: Sequence[str], names, notes: list, why: str,
+                           how: str, remedy: str) -> dict:
+    """``values`` with the servo and input-delay elements at zero for a record whose surface
+    columns are deflections, not commands (they do not act on it): freeing one is an error,
+    one set in the vehicle is a note in ``notes``.  ``why`` says what the columns are,
+    ``how`` how that is known, ``remedy`` what else to do (the messages of the caller's record)."""
+    inputs_named = [n for n in names if n.startswith(("servo_", "input_delay"))]
+    bad = [f for f in free if f in inputs_named]
+    if bad:
+        raise IdentificationError(f"{', '.join(bad)}: {why}{how}, so servo and input-delay elements do not act on "
+                                  f"it; free output elements only, or {remedy}")
+    on = sorted(k for k in inputs_named if values.get(k, 0.0) > 0)
+    if on:
+        notes.append(f"{', '.join(on)} not applied: {why}")
+    return {k: (0.0 if k in inputs_named else v) for k, v in values.items()}
+
+
 def timing_setup(vehicle, surfaces: Sequence[str], outputs: Sequence[str], free: Sequence[str], dt: float,
                  commands: bool, start: Mapping[str, float] | None = None,
                  fixed: Mapping[str, float] | None = None,
@@ -65,18 +82,10 @@ def timing_setup(vehicle, surfaces: Sequence[str], outputs: Sequence[str], free:
     values = _timing.check_values(values, surfaces, "timing")
     free_t = [f for f in free if f in names]
     notes = []
-    inputs_named = [n for n in names if n.startswith(("servo_", "input_delay"))]
     if not commands:
-        bad = [f for f in free_t if f in inputs_named]
-        if bad:
-            raise IdentificationError(
-                f"{', '.join(bad)}: the log's surface columns are measured deflections (no '# surface_columns: "
-                "commands' line), so servo and input-delay elements do not act on it; free output elements only, "
-                "or mark a log of commands")
-        on = sorted(k for k in inputs_named if values.get(k, 0.0) > 0)
-        if on:
-            notes.append(f"{', '.join(on)} not applied: the log's surface columns are measured deflections")
-        values = {k: (0.0 if k in inputs_named else v) for k, v in values.items()}
+        values = without_input_elements(values, free_t, names, notes, "the log's surface columns are measured "
+                                        "deflections", " (no '# surface_columns: commands' line)",
+                                        "mark a log of commands")
     bnds = {}
     for k in free_t:
         if not values.get(k, 0.0) > 0:
