@@ -64,11 +64,12 @@ def _flight_log(res):
     return FlightLog(res.log["time_s"], ch, metadata=dict(res.metadata))
 
 
-def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True) -> dict:
+def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True, consider_mode: str = "update") -> dict:
     from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_flutter, truth_vehicle
     from ffad_opt.envelope import predict_flutter
     from ffad_opt.identify.core.adequacy import ffad_adequacy
-    from ffad_opt.identify.core.consider import consider_sensitivity, considered_names
+    from ffad_opt.envelope import considered_effect
+    from ffad_opt.identify.core.consider import considered_names
     from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
     from ffad_opt.vehicle import load_vehicle
 
@@ -93,7 +94,8 @@ def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True) ->
     opts = {"method": "fem", "jit": "on"}
     ident = identify_ffad_logs(logs, base, free=free, simulators=sims, **opts)
     verdict = ffad_adequacy(ident, noise, base.params)
-    cs = consider_sensitivity(ident, logs, base, free, considered_names(base, free), opts, sims) if consider else None
+    cs = considered_effect(ident, logs, base, free, considered_names(base, free), opts, sims, consider_mode) \
+        if consider else None
     pts, _ = predict_flutter(base, free, ident.result, spec.altitude_ft, consider=cs)
     tf = truth_flutter(truth, spec.altitude_ft)
     tv = tf["eta1"]["speed_ktas"]

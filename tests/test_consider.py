@@ -169,7 +169,8 @@ def test_identify_consider_then_flutter_boundary_identified(tmp_path, capsys):
     assert len(cons["names"]) == 25 and set(cons["dtheta_dc"]) == set(FREE)
     idf = tmp_path / "id.json"
     idf.write_text(json.dumps(doc))
-    assert main(["flutter-boundary", "--identified", str(idf), "--altitudes-ft", "3000", "--json"]) == 0
+    assert main(["flutter-boundary", "--identified", str(idf), "--altitudes-ft", "3000", "--json",
+                 "--consider-mode", "fixed"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["identified"]["considered"]["estimate_sensitivity"] == "from the ID file (identify --consider)"
     assert not any("direct effect only" in w for w in out["warnings"])

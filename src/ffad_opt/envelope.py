@@ -164,6 +164,8 @@ class EnvelopeResult:
     structure: object = None
     #: ``--modal-estimates`` / ``--classical-from``: what the classical extrapolations use (None: not asked)
     classical_from: str | None = None
+    #: how the considered parameters enter (:data:`CONSIDER_MODES`): updated by the data or held fixed
+    consider_mode: str = "update"
 
     def as_dict(self) -> dict:
         d = self._as_dict()
@@ -178,9 +180,12 @@ class EnvelopeResult:
                 "free_units": {n: self.units.get(n, "-") for n in self.free}, "altitude_ft": self.altitude_ft,
                 "confidence": self.confidence, "covariance": self.covariance,
                 "interval_method": "delta method, exact implicit-function sensitivities of the boundary"
-                + ("; plus the considered parameters (Schmidt consider covariance of the estimates and their direct "
-                   "effect)" if self.considered else ""),
+                + (("; the considered parameters updated by the data with their priors (joint posterior "
+                    "covariance)" if self.consider_mode == "update" else
+                    "; plus the considered parameters (Schmidt consider covariance of the estimates and their direct "
+                    "effect)") if self.considered else ""),
                 "considered": dict(self.considered),
+                **({"consider_mode": self.consider_mode} if self.considered else {}),
                 "branches": {g: BRANCHES[g] for g in self.default} or dict(BRANCHES),
                 "test_points": [t.as_dict() for t in self.test_points],
                 "steps": [s.as_dict() for s in self.steps], "default_model": self.default,
@@ -348,7 +353,7 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
     (:func:`~ffad_opt.flutter.uncertainty.interval_checks`) gets ``interval_warnings`` in its point
     dict; those warnings and the branches already unstable at the lower range limit are appended to
     ``notes`` when given."""
-    from ffad_opt.flutter.consider import consider_point
+    from ffad_opt.flutter.consider import consider_point, update_point
     from ffad_opt.flutter.uncertainty import IdentifiedParameters, normal_quantile, uncertain_boundary
 
     # the vehicle parameters among the free ones (a freed timing element is not a flutter parameter)
@@ -363,10 +368,22 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
     if not np.all(np.isfinite(C)):
         raise InputError("the identification covariance is not finite (a free parameter is not identifiable "
                          "from these logs)")
-    ident = IdentifiedParameters(path="(envelope)", vehicle=vehicle.name, names=tuple(free), estimates=est,
-                                 covariance=0.5 * (C + C.T), kind="corrected" if kind == "corrected" else "cramer_rao",
+    from ffad_opt.identify.core.prior_update import PriorUpdate
+
+    update = consider if isinstance(consider, PriorUpdate) else None
+    names, est_all, C_all = tuple(free), est, C
+    if update is not None:   # the joint estimate with the considered parameters updated by the data
+        if tuple(update.free) != tuple(free):
+            raise InputError(f"prior update of {', '.join(update.free)}: the prediction's free parameters are "
+                             f"{', '.join(free)}")
+        names, est_all = update.names, np.asarray(update.values, float)
+        C_all = np.asarray(update.covariance["corrected" if kind == "corrected" else "cramer-rao"], float)
+    ident = IdentifiedParameters(path="(envelope)", vehicle=vehicle.name, names=names, estimates=est_all,
+                                 covariance=0.5 * (C_all + C_all.T),
+                                 kind="corrected" if kind == "corrected" else "cramer_rao",
                                  nuisance=tuple(n for n in result.names if n not in free))
-    veh = vehicle.with_params(dict(zip(free, map(float, est))), note="identified (envelope)")
+    veh = vehicle.with_params(dict(zip(names, map(float, est_all))),
+                              note="identified (envelope)" + (", considered parameters updated" if update else ""))
     solver, res = _boundary(veh, altitude_ft, speed_range_kt)
     ub = uncertain_boundary(solver, res, ident, confidence)
     # the other covariance's standard error of the same points (same sensitivities), for comparison
@@ -382,14 +399,21 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
                       "frequency_radps_interval": iv.frequency_radps_interval,
                       "speed_ktas_stderr": iv.speed_ktas_stderr, "frequency_radps_stderr": iv.frequency_radps_stderr,
                       "speed_ktas_sensitivity": iv.speed_ktas_sensitivity})
-            if other is not None and np.all(np.isfinite(other)):
+            if other is not None and np.all(np.isfinite(other)) and update is None:
                 g = np.array([iv.speed_ktas_sensitivity[n] for n in free])
                 d[okey] = float(np.sqrt(max(float(g @ other @ g), 0.0)))
+            elif update is not None:
+                g = np.array([iv.speed_ktas_sensitivity[n] for n in names])
+                ok = "cramer-rao" if kind == "corrected" else "corrected"
+                d[okey] = float(np.sqrt(max(float(g @ update.covariance[ok] @ g), 0.0)))
             d["frequency_radps_sensitivity"] = iv.frequency_radps_sensitivity
             if iv.warnings:
                 d["interval_warnings"] = list(iv.warnings)
             out[p.genesis_mode] = d
-            if consider is not None:
+            if update is not None:
+                update_point(d, iv.speed_ktas_sensitivity, update, "corrected" if kind == "corrected" else "cramer-rao",
+                             C, normal_quantile(confidence))
+            elif consider is not None:
                 if bsc is None:
                     from ffad_opt.flutter.sensitivity import BoundarySensitivity
 
@@ -406,7 +430,8 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
              jit: str = "auto", progress=None, names: Sequence[str] | None = None,
              identify_options: dict | None = None, truth=None, accept_unconverged: bool = False,
              stated_noise: dict | None = None, consider: bool = True, auto_structure: bool = False,
-             modal_estimates: bool = False, classical_from: str = "model") -> EnvelopeResult:
+             modal_estimates: bool = False, classical_from: str = "model",
+             consider_mode: str = "update") -> EnvelopeResult:
     """Predictions from the first k of ``logs`` (paths or FlightLogs, flight order), k = 1..n.
 
     ``free``: vehicle parameters estimated (any Table 5 coefficient, modal frequency or
@@ -437,7 +462,7 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     from ffad_opt.flutter.inputs import parse_speed_range
     from ffad_opt.flutter.uncertainty import normal_quantile
     from ffad_opt.identify.core.adequacy import ffad_adequacy, sidecar_noise
-    from ffad_opt.identify.core.consider import consider_sensitivity, considered_names
+    from ffad_opt.identify.core.consider import considered_names
     from ffad_opt.identify.models.aeroelastic.problem import UNCOMMON_NOTE, identify_ffad_logs, parameter_units
 
     t0 = time.perf_counter()
@@ -447,6 +472,8 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     modal_estimates = modal_estimates or classical_from == "record"
     if covariance not in ("corrected", "cramer-rao"):
         raise InputError(f"covariance {covariance!r}: choose corrected or cramer-rao")
+    if consider_mode not in CONSIDER_MODES:
+        raise InputError(f"consider mode {consider_mode!r}: choose {' or '.join(CONSIDER_MODES)}")
     if isinstance(speed_range_kt, str):
         speed_range_kt = parse_speed_range(speed_range_kt)
     logs = list(logs)
@@ -535,7 +562,11 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
         step_notes: list = []
         cs = None
         if consider and considered:
-            cs = consider_sensitivity(ident, logs[:k], vehicle, free + chosen_at[k - 1], considered, opts, sims)
+            cs = considered_effect(ident, logs[:k], vehicle, free + chosen_at[k - 1], considered, opts, sims,
+                                   consider_mode)
+            if consider_mode == "update" and not cs.converged:
+                step_notes.append(f"warning: the update of the considered parameters did not converge in "
+                                  f"{cs.iterations} iterations (last step {cs.steps[-1]:.2g} posterior sd)")
         pts, sd = predict_flutter(vehicle, free, r, float(altitude_ft), speed_range_kt, confidence, covariance,
                                   notes=step_notes, consider=cs)
         notes += [f"k = {k}: {w}" for w in step_notes]
@@ -574,7 +605,30 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
                           final=ident,
                           considered={c: {"prior_sd": float(vehicle.priors[c]), "unit": vehicle.units.get(c, "-"),
                                           "source": vehicle.prior_sources.get(c, "")} for c in considered},
-                          structure=choices[-1], classical_from=classical_from if modal_estimates else None)
+                          structure=choices[-1], classical_from=classical_from if modal_estimates else None,
+                          consider_mode=consider_mode)
+
+
+CONSIDER_MODES = ("update", "fixed")
+"""How the considered parameters (a prior in the vehicle file, not free) enter a prediction:
+``"update"`` (the default) estimates them with the free ones, their priors as
+pseudo-measurements (:mod:`ffad_opt.identify.core.prior_update`); ``"fixed"`` holds them at the
+vehicle values and adds Schmidt's consider covariance (:mod:`ffad_opt.identify.core.consider`)."""
+
+
+def considered_effect(ident, logs, vehicle, free, considered, identify_options, simulators, mode: str = "update"):
+    """The considered parameters' part of a prediction from the identification ``ident`` of
+    ``logs`` (:data:`CONSIDER_MODES`): a
+    :class:`~ffad_opt.identify.core.prior_update.PriorUpdate` or a
+    :class:`~ffad_opt.identify.core.consider.ConsiderSensitivity` (what
+    :func:`predict_flutter` takes as ``consider``); None without considered parameters."""
+    if mode == "update":
+        from ffad_opt.identify.core.prior_update import update_considered
+
+        return update_considered(ident, logs, vehicle, free, considered, identify_options, simulators)
+    from ffad_opt.identify.core.consider import consider_sensitivity
+
+    return consider_sensitivity(ident, logs, vehicle, free, considered, identify_options, simulators)
 
 
 def identification_method(paths) -> str:

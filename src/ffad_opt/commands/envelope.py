@@ -36,7 +36,11 @@ def add_arguments(p) -> None:
                         "model (default) or the record's model-free estimates (implies --modal-estimates)")
     p.add_argument("--no-consider", action="store_true",
                    help="intervals from the estimates' covariance only (default: they also include the vehicle "
-                        "parameters with a prior in the vehicle file that are not free: consider covariance)")
+                        "parameters with a prior in the vehicle file that are not free)")
+    p.add_argument("--consider-mode", choices=("update", "fixed"), default="update",
+                   help="how the parameters with a prior enter: estimated with the free ones, the prior as a "
+                        "pseudo-measurement (update, default), or held at the vehicle values with Schmidt's consider "
+                        "covariance (fixed); docs/flutter-prediction.md")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument("--plot", metavar="DIR", default=None,
                    help="write the prediction-against-number-of-logs plot (PNG and SVG) into DIR")
@@ -104,7 +108,7 @@ def run(args) -> int:
         env = envelope(args.logs, vehicle, free, altitude_ft=args.altitude_ft, confidence=args.confidence,
                        covariance=args.covariance, speed_range_kt=speed,
                        identify_options={"max_iter": args.max_iter, "method": args.method}, progress=bar,
-                       accept_unconverged=args.accept_unconverged, consider=not args.no_consider,
+                       accept_unconverged=args.accept_unconverged, consider=not args.no_consider, consider_mode=args.consider_mode,
                        auto_structure=args.auto_structure, modal_estimates=args.modal_estimates,
                        classical_from=args.classical_from)
     finally:

@@ -58,6 +58,10 @@ def add_arguments(parser) -> None:
     ident.add_argument("--no-consider", action="store_true",
                        help="intervals from the estimates' covariance only (default: they also include the vehicle "
                             "parameters with a prior that were not estimated; docs/flutter-prediction.md)")
+    ident.add_argument("--consider-mode", choices=("update", "fixed"), default="update",
+                       help="with the ID file's prior_update (identify --consider): predict from the joint estimate "
+                            "with the considered parameters updated by the data (update, default) or hold them "
+                            "fixed with Schmidt's consider covariance (fixed)")
     ident.add_argument("--accept-long-run", action="store_true",
                        help="run a Monte Carlo estimated above 1 h or 2 GB (refused otherwise)")
     ident.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo draws (default: 0)")
@@ -221,7 +225,7 @@ def run(args) -> int:
             for ext in ("png", "svg"):
                 writes.check(plot_dir / f"{stem}.{ext}", "--plot", make_dirs=True)
 
-    ident = id_vehicle = id_check = None
+    ident = id_vehicle = id_check = update = c_theta = None
     if args.identified is not None:
         from ffad_opt.flutter.uncertainty import read_identified
         from ffad_opt.vehicle import load_vehicle
@@ -232,6 +236,11 @@ def run(args) -> int:
                                 accept_unconverged=args.accept_unconverged)
         # the vehicle identified: --vehicle checked against the ID file's record, its overrides applied
         id_vehicle, id_check = read_identified_vehicle(args.identified, base, args.vehicle)
+        if not args.no_consider and args.consider_mode == "update":
+            from ffad_opt.flutter.uncertainty import updated_identified
+
+            c_theta = ident.covariance
+            ident, update = updated_identified(ident, id_vehicle)
     elif args.monte_carlo is not None or args.workers is not None or args.scheduler is not None:
         raise InputError("--monte-carlo / --workers / --scheduler need --identified ID.json")
     elif args.accept_unconverged or args.accept_long_run or args.no_consider:
@@ -270,10 +279,17 @@ def run(args) -> int:
             uncertain = identified_intervals(solver, result, ident, args.confidence, args.monte_carlo, args.seed,
                                              args.workers, args.scheduler, mc_bar, units=units,
                                              accept_long_run=args.accept_long_run, notify=notify)
-            if not args.no_consider:
+            if update is not None:
+                from ffad_opt.flutter.uncertainty import apply_update
+
+                apply_update(uncertain, update, c_theta, id_vehicle)
+            elif not args.no_consider:
                 from ffad_opt.flutter.uncertainty import apply_consider
 
                 apply_consider(uncertain, solver, id_vehicle)
+                if args.consider_mode == "update" and uncertain.consider:
+                    uncertain.consider["note_mode"] = ("the ID file has no prior_update (identify --consider writes "
+                                                       "it): the considered parameters are held fixed (Schmidt)")
         finally:
             if mc_bar is not None:
                 mc_bar.close()

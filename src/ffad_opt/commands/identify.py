@@ -97,8 +97,9 @@ def add_arguments(p) -> None:
                         "and keep those the likelihood-ratio test supports (level 0.01 per round)")
     p.add_argument("--consider", action="store_true",
                    help="FFAD: also write the estimates' sensitivity to the vehicle parameters with a prior that are "
-                        "held fixed (JSON 'consider'; flutter-boundary --identified then includes them in its "
-                        "intervals; docs/flutter-prediction.md)")
+                        "held fixed (JSON 'consider') and the joint estimate with them updated by the data (JSON "
+                        "'prior_update'); flutter-boundary --identified then includes them in its intervals; "
+                        "docs/flutter-prediction.md)")
     p.add_argument("--json", action="store_true", help="print JSON")
 
 
@@ -403,11 +404,15 @@ def _run_ffad_logs(args, spec, logs=None):
         if not cnames:
             raise InputError(f"--consider: vehicle {vehicle.name!r} has no prior on a parameter that is not free "
                              "(vehicle file: prior_sd / [priors])")
-        cs = consider_sensitivity(ident, logs, vehicle, prob.free, cnames, dict(
-            outputs=prob.outputs, weights=prob.weights or None, bounds=prob.bounds, start=prob.start,
-            fixed=prob.fixed, estimate_x0=prob.estimate_x0, output_bias=prob.output_bias, substeps=args.substeps,
-            jit=args.jit, method=method, method_options=(spec.method_options.get(method, {}) if spec else {})))
+        from ffad_opt.identify.core.prior_update import update_considered
+
+        copts = dict(outputs=prob.outputs, weights=prob.weights or None, bounds=prob.bounds, start=prob.start,
+                     fixed=prob.fixed, estimate_x0=prob.estimate_x0, output_bias=prob.output_bias,
+                     substeps=args.substeps, jit=args.jit, method=method,
+                     method_options=(spec.method_options.get(method, {}) if spec else {}))
+        cs = consider_sensitivity(ident, logs, vehicle, prob.free, cnames, copts, sims)
         info["consider"] = cs.as_dict()
+        info["prior_update"] = update_considered(ident, logs, vehicle, prob.free, cnames, copts, sims).as_dict()
     return dict(result=ident.result, ms=None, t=np.concatenate([d.t for d in d0]), info=info,
                 notes=list(prob.notes) + list(ident.notes), units=OUTPUT_UNITS, adequacy=verdict, structure=structure,
                 param_units=parameter_units(vehicle, ident.gust), title=f"FFAD ({vehicle.name}) from " + (f"{len(logs)} logs" if len(logs) > 1 else str(args.logs[0])))

@@ -11,6 +11,11 @@ with ``D = d theta_hat / d c`` the consider sensitivity of the estimates
 :mod:`ffad_opt.flutter.sensitivity` (exact implicit-function derivatives).  The first term is
 the estimated part, the sum the considered part (priors independent).  :func:`consider_point`
 applies it to a point dict (``envelope`` and ``flutter-boundary --identified``).
+
+With the considered parameters *updated by the data* (the default,
+:mod:`ffad_opt.identify.core.prior_update`) the point is predicted at the joint estimate and its
+interval is that of the joint posterior covariance; :func:`update_point` splits its variance
+exactly into the noise part and the priors' part, one additive term per considered parameter.
 """
 from __future__ import annotations
 
@@ -21,7 +26,7 @@ import numpy as np
 from ffad_opt import atmosphere
 from ffad_opt.units import FPS_TO_KT
 
-__all__ = ["consider_point"]
+__all__ = ["consider_point", "update_point"]
 
 
 def consider_point(d: dict, s_theta: dict, s_c, consider, z: float, altitude_ft: float, top: int = 5) -> None:
@@ -63,4 +68,39 @@ def consider_point(d: dict, s_theta: dict, s_c, consider, z: float, altitude_ft:
                                 "dspeed_ktas_direct": float(direct[j]), "dspeed_ktas_total": float(gc[j]),
                                 "variance_ktas2": float(contrib[j]),
                                 "fraction_of_total": float(contrib[j] / (var_e + var_c)) if var_e + var_c > 0 else 0.0}
+                               for j in order if contrib[j] > 0]}
+
+
+def update_point(d: dict, s_all: dict, update, kind: str, c_theta, z: float, top: int = 5) -> None:
+    """Split the variance of the point dict ``d``, predicted at the updated estimate of
+    ``update`` (:class:`~ffad_opt.identify.core.prior_update.PriorUpdate`) with its joint
+    ``kind`` covariance (``"corrected"`` / ``"cramer-rao"``; the interval is already the total
+    one), into the data part and the prior part (``variance``, the largest considered
+    contributors by their exact additive terms), with ``s_all`` the speed sensitivities (kt
+    per unit) to every name of the update.  ``speed_ktas_interval_estimated``: the interval
+    with every considered parameter exactly at its vehicle value (the estimates' covariance
+    ``c_theta`` over ``update.free``, what the interval was before issue 14)."""
+    g = np.array([float(s_all[n]) for n in update.names])
+    nf = len(update.free)
+    var_d = float(g @ update.data[kind] @ g)
+    contrib = update.prior_contributions(g)
+    var_p = float(np.sum(contrib))
+    tot = var_d + var_p
+    gt = g[:nf]
+    var_e = float(gt @ np.asarray(c_theta, float) @ gt) if nf else 0.0
+    v = float(d["speed_ktas"])
+    d["speed_ktas_stderr_estimated"] = math.sqrt(max(var_e, 0.0))
+    d["speed_ktas_interval_estimated"] = [v - z * math.sqrt(max(var_e, 0.0)), v + z * math.sqrt(max(var_e, 0.0))]
+    post = np.sqrt(np.clip(np.diag(update.covariance[kind])[nf:], 0, None))
+    order = np.argsort(-contrib)[:top]
+    d["variance"] = {
+        "method": "considered parameters updated by the data (joint estimate with their priors): estimated = the "
+                  "noise through the joint estimate, considered = the priors through it (exact additive split)",
+        "speed_ktas2": {"estimated": var_d, "considered": var_p, "total": tot},
+        "considered_fraction": var_p / tot if tot > 0 else 0.0,
+        "largest_considered": [{"name": update.considered[j], "prior_sd": float(update.sd[j]),
+                                "posterior_sd": float(post[j]),
+                                "dspeed_ktas_direct": float(g[nf + j]),
+                                "variance_ktas2": float(contrib[j]),
+                                "fraction_of_total": float(contrib[j] / tot) if tot > 0 else 0.0}
                                for j in order if contrib[j] > 0]}

@@ -78,6 +78,9 @@ class IdentifiedParameters:
     #: the identify JSON's ``consider`` block (``dtheta_dc``: the estimates' sensitivity to the
     #: parameters held fixed, ``identify --consider``); None: not recorded
     consider: dict | None = None
+    #: the identify JSON's ``prior_update`` block (the joint estimate with the considered
+    #: parameters updated by the data, ``identify --consider``); None: not recorded
+    prior_update: dict | None = None
 
     def adequacy_dict(self) -> dict:
         """The verdict as every point carries it: the file's, or ``adequate: null`` with a note."""
@@ -242,8 +245,72 @@ def read_identified(path, vehicle_name: str, kind: str = "corrected",
     if cons is not None and not (isinstance(cons, dict) and isinstance(cons.get("dtheta_dc", {}), dict)):
         raise InputError(f"{where}: 'consider' must be an object {{names, prior_sd, dtheta_dc}} "
                          "(written by identify --consider)")
+    pu = doc.get("prior_update")
+    if pu is not None and not (isinstance(pu, dict) and isinstance(pu.get("prior_sd"), dict)
+                               and isinstance(pu.get("names"), list) and isinstance(pu.get("values"), dict)):
+        raise InputError(f"{where}: 'prior_update' must be an object {{names, prior_sd, values, covariance_...}} "
+                         "(written by identify --consider)")
     return replace(ident, warnings=ident.warnings + warns, adequacy=_read_adequacy(doc.get("adequacy"), where),
-                   consider=cons)
+                   consider=cons, prior_update=pu)
+
+
+def updated_identified(ident: IdentifiedParameters, vehicle):
+    """``(ident', update)``: the ID file's joint estimate with the considered parameters
+    updated by the data (``prior_update``, :mod:`ffad_opt.identify.core.prior_update`) as the
+    identified parameters (names, estimates, joint covariance of the file's kind), and the
+    :class:`~ffad_opt.identify.core.prior_update.PriorUpdate`; ``(ident, None)`` when the file
+    has none.  Its free parameters must be the file's and its priors the vehicle's."""
+    from ffad_opt.identify.core.prior_update import PriorUpdate
+
+    doc = ident.prior_update
+    if doc is None:
+        return ident, None
+    where = ident.path
+    try:
+        pu = PriorUpdate.from_dict(doc, vehicle.priors)
+    except (KeyError, TypeError, ValueError) as e:
+        raise InputError(f"{where}: prior_update is malformed ({e})") from None
+    if tuple(pu.free) != tuple(ident.names):
+        raise InputError(f"{where}: prior_update's free parameters {', '.join(pu.free)} are not the estimates "
+                         f"{', '.join(ident.names)}")
+    n = len(pu.names)
+    for key, C in (*pu.covariance.items(), *pu.data.items()):
+        if C.shape != (n, n) or not np.all(np.isfinite(C)):
+            raise InputError(f"{where}: prior_update covariance ({key}) is not a finite {n}x{n} matrix")
+    if pu.prior_columns.shape != (n, len(pu.considered)) or not np.all(np.isfinite(pu.values)):
+        raise InputError(f"{where}: prior_update is malformed (prior_columns or values)")
+    pri = dict(vehicle.priors)
+    off = [c for c, sd in zip(pu.considered, pu.sd) if c not in pri or not math.isclose(float(pri[c]), float(sd),
+                                                                                        rel_tol=1e-9)]
+    if off:
+        raise InputError(f"{where}: prior_update was made with other priors than vehicle {vehicle.name!r} has "
+                         f"({', '.join(off[:4])}{', ...' if len(off) > 4 else ''}): identify --consider again")
+    key = "corrected" if ident.kind == "corrected" else "cramer-rao"
+    C = np.asarray(pu.covariance[key], float)
+    check_psd(C, f"{where}: prior_update covariance ({key})")
+    return replace(ident, names=pu.names, estimates=np.asarray(pu.values, float), covariance=0.5 * (C + C.T)), pu
+
+
+def apply_update(ub: UncertainBoundary, update, c_theta, vehicle) -> None:
+    """Split the intervals of ``ub`` (solved at the updated estimate with the joint covariance,
+    :func:`updated_identified`) into the noise and the priors' parts
+    (:func:`.consider.update_point`); ``c_theta`` the estimates' own covariance (the
+    estimated-only interval)."""
+    from .consider import update_point
+
+    key = "corrected" if ub.identified.kind == "corrected" else "cramer-rao"
+    z = normal_quantile(ub.confidence)
+    for pt, iv in zip(ub.result.points, ub.intervals):
+        d = {"speed_ktas": pt.speed_ktas}
+        update_point(d, iv.speed_ktas_sensitivity, update, key, c_theta, z)
+        iv.speed_ktas_interval_estimated = d["speed_ktas_interval_estimated"]
+        iv.variance = d["variance"]
+    ub.consider = {"parameters": {c: {"prior_sd": float(vehicle.priors[c]), "unit": vehicle.units.get(c, "-"),
+                                      "source": vehicle.prior_sources.get(c, "")} for c in update.considered},
+                   "mode": "update",
+                   "estimate_sensitivity": "the joint estimate with the considered parameters updated by the data "
+                                           "(ID file prior_update, identify --consider)",
+                   "updated_values": dict(zip(update.considered, map(float, update.values[len(update.free):])))}
 
 
 def _read_adequacy(doc, where: str) -> dict | None:

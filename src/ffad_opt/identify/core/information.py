@@ -1,29 +1,58 @@
 """The information matrix of an estimation problem at a given point, every estimated quantity
 by name: output error's ``sum S' W R^-1 S`` or filter error's innovation form.  Used by the
-consider covariance (:mod:`.consider`) and by an FFAD identification asked for its
-information at a point (:func:`ffad_opt.identify.models.aeroelastic.problem.identify_ffad_logs` ``information_at``)."""
+consider covariance (:mod:`.consider`), the prior update (:mod:`.prior_update`) and by an FFAD
+identification asked for its information at a point
+(:func:`ffad_opt.identify.models.aeroelastic.problem.identify_ffad_logs` ``information_at``)."""
 from __future__ import annotations
 
-from typing import Mapping
+from dataclasses import dataclass
+from typing import Callable, Mapping
 
 import numpy as np
 
-__all__ = ["information_matrix"]
+__all__ = ["LinearisationPoint", "linearisation_point", "information_matrix"]
 
 
-def information_matrix(prob, method: str, at: Mapping[str, float], R=None, fem_options: Mapping | None = None):
-    """``(names, M)``: the information matrix of ``prob`` (an output-error problem,
-    :mod:`.segments`; with ``method == "fem"`` its filter-error problem with the ``[fem]`` table
-    ``fem_options``, :func:`ffad_opt.identify.methods.filter_error.estimate.fem_problem`) at the point ``at`` (every estimated
-    quantity by name; ``F`` entries as standard deviations) with the noise covariance ``R``
-    (variances per output, or its diagonal matrix; None: the residual variances at ``at``).
-    Output error: ``sum S' W R^-1 S`` with the problem's output weights ``W``; filter error: the
-    innovations' (:meth:`~ffad_opt.identify.methods.filter_error.relaxation.Relaxation.information`).  This is the Gauss-Newton (Fisher) form:
-    it leaves out the residual curvature ``sum e' W d2y/dtheta dc``, which vanishes with white
-    residuals as N grows but is not nothing on a short record (tests/test_consider.py: the
-    estimate's shift with a wing accelerometer's modal deflection 15 % off on two calm 10 s
-    logs, with a damping or a generalized mass within 3 %)."""
-    from .statistics import normal_equations, residual_stats
+@dataclass(frozen=True)
+class LinearisationPoint:
+    """An estimation problem frozen at a point: its quantities ``names`` (the problem's own
+    parametrisation: filter-error process-noise entries as variances), their values ``theta``,
+    the measured outputs ``Z`` (samples x outputs, records stacked, ``lengths`` samples each),
+    the residual weights ``w`` per output (output weight / noise variance, held fixed) and
+    ``simulate_sens(theta) -> (Y, dY)`` the predicted outputs (output error: the simulation;
+    filter error: the one-step predictions, so ``Z - Y`` are the innovations) with their exact
+    sensitivities ``dY`` (samples x outputs x quantities)."""
+
+    names: tuple
+    theta: np.ndarray
+    Z: np.ndarray
+    w: np.ndarray
+    lengths: tuple
+    simulate_sens: Callable
+    method: str
+
+    def information(self, theta=None):
+        """``(M, G, E, dY)`` at ``theta`` (default: the point): ``M = sum S' W S``, the
+        gradient ``G = sum S' W e`` of minus half the weighted residual sum of squares, the
+        residuals ``E = Z - Y`` and their sensitivities."""
+        from .statistics import normal_equations
+
+        th = self.theta if theta is None else np.asarray(theta, float)
+        Y, dY = self.simulate_sens(th)
+        E = self.Z - Y
+        M, G = normal_equations(dY, np.nan_to_num(E), self.w)
+        return M, G, E, dY
+
+
+def linearisation_point(prob, method: str, at: Mapping[str, float], R=None,
+                        fem_options: Mapping | None = None) -> LinearisationPoint:
+    """:class:`LinearisationPoint` of ``prob`` (an output-error problem, :mod:`.segments`; with
+    ``method == "fem"`` its filter-error problem with the ``[fem]`` table ``fem_options``,
+    :func:`ffad_opt.identify.methods.filter_error.estimate.fem_problem`) at the point ``at``
+    (every estimated quantity by name; ``F`` entries as standard deviations) with the noise
+    covariance ``R`` (variances per output, or its diagonal matrix; None: the residual
+    variances at ``at``)."""
+    from .statistics import residual_stats
 
     r = None if R is None else np.asarray(R, float)
     if r is not None and r.ndim == 2:
@@ -33,18 +62,37 @@ def information_matrix(prob, method: str, at: Mapping[str, float], R=None, fem_o
 
         fp = fem_problem(prob, fem_options)
         fp.reset(r)
-        theta = fp.start_vector(dict(at))
+        theta = np.asarray(fp.start_vector(dict(at)), float)
         _missing(theta, fp.names)
         if r is None:
             fp.ensure_R(theta) if hasattr(fp, "ensure_R") else None
-        return tuple(fp.names), fp.relaxation.information(theta)
+        fp.simulate_sens(theta)                 # fixes the filter's R at this point
+        w = 1.0 / np.asarray(fp.relaxation.current_R(), float).ravel()
+        lengths = tuple(getattr(fp, "lengths", (len(fp.Z),)))
+        return LinearisationPoint(tuple(fp.names), theta, np.asarray(fp.Z, float), w, lengths,
+                                  fp.simulate_sens, "fem")
     theta = np.asarray(prob.start_vector(dict(at)), float)
     _missing(theta, prob.names)
-    Y, dY = prob.simulate_sens(theta)
-    E, r_res, _ = residual_stats(prob.Z, Y, prob.cost_weights)
-    rr = r_res if r is None else r
-    M, _ = normal_equations(dY, E, np.asarray(prob.weights, float) / rr)
-    return tuple(prob.names), M
+    if r is None:
+        Y = prob.simulate_sens(theta)[0]
+        _, r, _ = residual_stats(prob.Z, Y, prob.cost_weights)
+    lengths = tuple(getattr(prob, "lengths", (len(prob.Z),)))
+    return LinearisationPoint(tuple(prob.names), theta, np.asarray(prob.Z, float),
+                              np.asarray(prob.weights, float) / np.asarray(r, float), lengths,
+                              prob.simulate_sens, "oem")
+
+
+def information_matrix(prob, method: str, at: Mapping[str, float], R=None, fem_options: Mapping | None = None):
+    """``(names, M)``: the information matrix of ``prob`` at the point ``at``
+    (:func:`linearisation_point`).  Output error: ``sum S' W R^-1 S`` with the problem's output
+    weights ``W``; filter error: the innovations' (:meth:`~ffad_opt.identify.methods.filter_error.relaxation.Relaxation.information`).  This is the Gauss-Newton (Fisher) form:
+    it leaves out the residual curvature ``sum e' W d2y/dtheta dc``, which vanishes with white
+    residuals as N grows but is not nothing on a short record (tests/test_consider.py: the
+    estimate's shift with a wing accelerometer's modal deflection 15 % off on two calm 10 s
+    logs, with a damping or a generalized mass within 3 %)."""
+    pt = linearisation_point(prob, method, at, R, fem_options)
+    M = pt.information()[0]
+    return pt.names, M
 
 
 def _missing(theta, names):

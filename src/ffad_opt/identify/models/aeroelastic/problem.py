@@ -288,7 +288,7 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
                        simulators: dict | None = None, method: str = "oem",
                        method_options: dict | None = None, gust_state: bool | None = None,
                        gust: str | None = None, information_at: dict | None = None,
-                       information_R=None) -> FFADLogsIdentification:
+                       information_R=None, information_point: bool = False) -> FFADLogsIdentification:
     """Output-error estimate of the common vehicle parameters ``free`` from several FFAD logs
     (paths or :class:`~ffad_opt.flightlog.FlightLog` s), each flown at its own condition.
 
@@ -316,7 +316,9 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
     ``information_at`` (every estimated quantity by name, e.g. an estimate's values with some
     more ``free`` parameters at their vehicle values): no estimate; the problem is built and
     ``(names, M)`` returned, the information matrix at that point with the noise covariance
-    ``information_R`` (:func:`ffad_opt.identify.core.consider.information_matrix`; what the consider covariance uses).
+    ``information_R`` (:func:`ffad_opt.identify.core.consider.information_matrix`; what the consider covariance uses);
+    with ``information_point`` the problem frozen there instead
+    (:class:`~ffad_opt.identify.core.information.LinearisationPoint`; what the prior update uses).
     """
     import time
 
@@ -454,6 +456,10 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
                     model.states, prob.outputs, [d.Z for d in data], [float(d.t[1] - d.t[0]) for d in data]))
         elif method != "oem":
             raise IdentificationError(f"information at a point: method {method!r} (oem or fem only)")
+        if information_point:
+            from ...core.information import linearisation_point
+
+            return linearisation_point(prob, method, information_at, information_R, fem_opts)
         return information_matrix(prob, method, information_at, information_R, fem_opts)
     if method == "oem":
         res = estimate_problem(prob, st, max_iter=max_iter, tol=tol, optimizer=optimizer)

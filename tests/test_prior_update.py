@@ -1,0 +1,180 @@
+"""The considered parameters updated by the data (issue 14, item 4;
+:mod:`ffad_opt.identify.core.prior_update`): the joint estimate with the priors as
+pseudo-measurements, its posterior covariance and the exact split of a flutter point's variance.
+
+Oracles:
+* a linear-Gaussian problem, where the maximum a posteriori estimate and its covariance are
+  closed-form: ``A = X'WX + P^-1``, ``x = A^-1 (X'WZ + P^-1 mu)``, ``cov = A^-1``.  Gauss-Newton
+  on a linear model is exact after one step (tolerance 1e-9 relative: rounding of a 6x6 solve).
+* an FFAD campaign (calm, output error, two 10 s logs) whose truth has the wing accelerometers'
+  first-mode deflections 10 % (one prior sd) larger than the vehicle file's: the update moves
+  them to within 3 posterior standard deviations of the truth (a 99.7 % band of a correct
+  posterior; the posterior sd is ~3 % of the prior sd, so a no-op update would fail by ~30 sd),
+  and the BFF prediction made from it lands closer to the truth's than the fixed-parameter one.
+* the split of a point's variance into noise and priors sums to the interval's variance (1e-9:
+  the same matrices), the per-parameter terms sum to the priors' part (1e-9).
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from ffad_opt.vehicle import load_vehicle
+
+FREE = ("C_Q1_alpha", "zeta1", "omega1")
+WING1 = ("accel_wing_fwd_deflection1", "accel_wing_aft_deflection1")
+
+
+def _linear_point(seed=0):
+    from ffad_opt.identify.core.information import LinearisationPoint
+
+    rng = np.random.default_rng(seed)
+    n, ny, m = 200, 2, 6
+    X = rng.standard_normal((n, ny, m))
+    truth = rng.standard_normal(m)
+    Z = np.einsum("kij,j->ki", X, truth) + 0.3 * rng.standard_normal((n, ny))
+    w = np.array([1 / 0.09, 1 / 0.09])
+
+    def sens(theta):
+        return np.einsum("kij,j->ki", X, theta), X.copy()
+
+    return LinearisationPoint(tuple(f"p{i}" for i in range(m)), np.zeros(m), Z, w, (n,), sens, "oem"), X, Z, w
+
+
+def test_gauss_newton_with_priors_is_the_closed_form_posterior_of_a_linear_problem():
+    from ffad_opt.identify.core.prior_update import gauss_newton_with_priors
+
+    pt, X, Z, w = _linear_point()
+    idx, sd = [3, 4, 5], np.array([0.05, 0.5, 5.0])
+    fit = gauss_newton_with_priors(pt, idx, sd, colour_corrected=False)
+    A = np.einsum("kij,i,kil->jl", X, w, X)
+    P = np.zeros(6)
+    P[idx] = 1 / sd ** 2
+    A = A + np.diag(P)
+    x = np.linalg.solve(A, np.einsum("kij,i,ki->j", X, w, Z))   # prior means 0 (the start)
+    assert fit.converged and fit.iterations <= 2
+    np.testing.assert_allclose(fit.theta, x, rtol=1e-9, atol=1e-12)
+    data, prior = fit.covariances()
+    np.testing.assert_allclose(data + prior, np.linalg.inv(A), rtol=1e-9, atol=1e-14)
+    # a loose prior leaves the data's own standard deviation (within 1 %)
+    Md = A - np.diag(P)
+    assert np.sqrt(np.linalg.inv(A)[5, 5]) == pytest.approx(np.sqrt(np.linalg.inv(Md)[5, 5]), rel=0.01)
+    assert np.sqrt(np.linalg.inv(A)[3, 3]) < min(sd[0], np.sqrt(np.linalg.inv(Md)[3, 3]))
+
+
+@pytest.fixture(scope="module")
+def wing_case():
+    from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_vehicle
+    from ffad_opt.flightlog import FlightLog, parse_column
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
+
+    spec = CampaignSpec(seed=3, speeds_kt=(36.0, 43.0), duration_s=10.0, turbulence_sigma_fps=0.0)
+    truth = truth_vehicle(spec)
+    truth = truth.with_params({c: 1.1 * truth.params[c] for c in WING1}, note="wing deflections 10 % larger")
+    logs = []
+    for r in simulate_campaign(spec, truth):
+        ch = {}
+        for col, vals in r.log.items():
+            if col != "time_s":
+                name, _, f = parse_column(col)
+                ch[name] = np.asarray(vals) * f
+        logs.append(FlightLog(r.log["time_s"], ch, metadata=dict(r.metadata)))
+    base = load_vehicle("ffad")
+    sims: dict = {}
+    res = identify_ffad_logs(logs, base, free=FREE, simulators=sims, tol=1e-9, max_iter=100)
+    assert res.result.converged
+    return spec, truth, logs, base, sims, res
+
+
+def test_update_moves_a_wrong_fixed_parameter_to_the_truth(wing_case):
+    from ffad_opt.identify.core.consider import considered_names
+    from ffad_opt.identify.core.prior_update import update_considered
+
+    spec, truth, logs, base, sims, res = wing_case
+    cons = considered_names(base, FREE)
+    pu = update_considered(res, logs, base, FREE, cons, {}, sims)
+    assert pu.converged and pu.names == FREE + cons
+    for c in WING1:
+        j = pu.names.index(c)
+        post = np.sqrt(pu.covariance["cramer-rao"][j, j])
+        assert post < 0.2 * base.priors[c]
+        assert abs(pu.values[j] - truth.params[c]) < 3 * post, (c, pu.values[j], truth.params[c], post)
+        assert abs(pu.start[j] - truth.params[c]) > 10 * post      # the vehicle value is far off
+    # the prior part is the sum of its per-parameter terms; both parts positive semi-definite
+    terms = sum(np.outer(pu.prior_columns[:, j], pu.prior_columns[:, j]) / pu.sd[j] ** 2 for j in range(len(cons)))
+    np.testing.assert_allclose(terms, pu.prior, rtol=1e-9, atol=1e-18)
+    for C in (pu.prior, pu.data["corrected"], pu.data["cramer-rao"]):
+        assert np.linalg.eigvalsh(0.5 * (C + C.T)).min() > -1e-12 * np.abs(C).max()
+    # round trip through the ID-file form
+    from ffad_opt.identify.core.prior_update import PriorUpdate
+
+    back = PriorUpdate.from_dict(json.loads(json.dumps(pu.as_dict())), base.priors)
+    np.testing.assert_allclose(back.prior, pu.prior, rtol=1e-12, atol=1e-30)
+    np.testing.assert_allclose(back.values, pu.values, rtol=0, atol=0)
+
+
+def test_prediction_from_the_update_splits_its_variance_and_beats_the_fixed_one(wing_case):
+    from ffad_opt.campaign import truth_flutter
+    from ffad_opt.envelope import considered_effect, predict_flutter
+    from ffad_opt.identify.core.consider import considered_names
+
+    spec, truth, logs, base, sims, res = wing_case
+    cons = considered_names(base, FREE)
+    pu = considered_effect(res, logs, base, FREE, cons, {}, sims, "update")
+    cs = considered_effect(res, logs, base, FREE, cons, {}, sims, "fixed")
+    up, _ = predict_flutter(base, FREE, res.result, spec.altitude_ft, consider=pu)
+    fx, _ = predict_flutter(base, FREE, res.result, spec.altitude_ft, consider=cs)
+    tv = truth_flutter(truth, spec.altitude_ft)["eta1"]["speed_ktas"]
+    p = up["eta1"]
+    v = p["variance"]["speed_ktas2"]
+    assert v["estimated"] + v["considered"] == pytest.approx(v["total"], rel=1e-12)
+    assert v["total"] == pytest.approx(p["speed_ktas_stderr"] ** 2, rel=1e-9)
+    lo, hi = p["speed_ktas_interval"]
+    assert lo <= tv <= hi
+    assert abs(p["speed_ktas"] - tv) < abs(fx["eta1"]["speed_ktas"] - tv)
+    assert sum(c["variance_ktas2"] for c in p["variance"]["largest_considered"]) <= v["considered"] * (1 + 1e-9)
+    # far narrower than holding the priors fixed, never narrower than the estimates alone
+    assert p["speed_ktas_stderr"] < 0.5 * fx["eta1"]["speed_ktas_stderr"]
+    assert p["speed_ktas_stderr"] >= p["speed_ktas_stderr_estimated"]
+
+
+def test_identify_consider_then_flutter_boundary_uses_the_update(tmp_path, capsys):
+    """``identify --consider`` writes ``prior_update``; ``flutter-boundary --identified`` predicts
+    at its values with its joint covariance (the same point as a direct solve of the updated
+    vehicle), splits the variance, and refuses a malformed block or other priors in one line."""
+    from ffad_opt.campaign import CampaignSpec, write_campaign
+    from ffad_opt.cli import main
+    from ffad_opt.envelope import _boundary
+
+    m = write_campaign(CampaignSpec(seed=3, speeds_kt=(36.0, 43.0), duration_s=10.0, turbulence_sigma_fps=0.0),
+                       tmp_path / "c")
+    logs = [str(tmp_path / "c" / x["log"]) for x in m["logs"]]
+    assert main(["identify", *logs, "--free", ",".join(FREE), "--consider", "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    pu = doc["prior_update"]
+    assert pu["converged"] and list(pu["names"][:3]) == list(FREE) and len(pu["prior_sd"]) == 25
+    idf = tmp_path / "id.json"
+    idf.write_text(json.dumps(doc))
+    assert main(["flutter-boundary", "--identified", str(idf), "--altitudes-ft", "3000", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["identified"]["considered"]["mode"] == "update"
+    veh = load_vehicle("ffad").with_params(pu["values"])
+    _, direct = _boundary(veh, 3000.0, (30.0, 120.0))
+    bff = [q for q in direct.points if q.genesis_mode == "eta1"][0]
+    p = [q for q in out["points"] if q["genesis_mode"] == "eta1"][0]
+    assert p["speed_ktas"] == pytest.approx(bff.speed_ktas, rel=1e-9)
+    v = p["variance"]["speed_ktas2"]
+    assert v["total"] == pytest.approx(p["speed_ktas_stderr"] ** 2, rel=1e-9)
+    assert main(["flutter-boundary", "--identified", str(idf), "--altitudes-ft", "3000", "--json",
+                 "--consider-mode", "fixed"]) == 0
+    fixed = json.loads(capsys.readouterr().out)
+    assert fixed["identified"]["considered"]["estimate_sensitivity"] == "from the ID file (identify --consider)"
+    for bad, msg in (([1, 2], "'prior_update' must be an object"),
+                     ({**pu, "prior_sd": {**pu["prior_sd"], "zeta2": 0.5}}, "other priors")):
+        doc["prior_update"] = bad
+        idf.write_text(json.dumps(doc))
+        assert main(["flutter-boundary", "--identified", str(idf), "--altitudes-ft", "3000"]) == 2
+        err = capsys.readouterr().err
+        assert msg in err and len(err.strip().splitlines()) == 1
