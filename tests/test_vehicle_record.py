@@ -203,8 +203,19 @@ def test_envelope_predicts_with_the_vehicle_it_identified_and_records_it(capsys,
                                    "--accept-unconverged", "--json", "--vehicle", str(ids["edited"])])
     assert code == 0, err
     d = json.loads(out)
-    est = d["steps"][0]["estimates"]
+    upd = d["steps"][0]["considered_update"]   # the prediction's vehicle: the estimates and the updated priors
     bff = d["steps"][0]["prediction"]["eta1"]["speed_ktas"]
+    est = {**upd["values"], **upd["free_values"]}
+    assert bff == pytest.approx(_bff_ktas(load_vehicle(ids["edited"]).with_params(est)), abs=1e-9)
+    # with the considered parameters held fixed the edited file's omega2 stays: >1 kt from the stock vehicle
+    code, out_f, err = _run(capsys, ["envelope", str(LOG), "--free", "CL_alpha", "--max-iter", "2",
+                                     "--accept-unconverged", "--json", "--vehicle", str(ids["edited"]),
+                                     "--consider-mode", "fixed"])
+    assert code == 0, err
+    df = json.loads(out_f)
+    est = df["steps"][0]["estimates"]
+    bff = df["steps"][0]["prediction"]["eta1"]["speed_ktas"]
+    assert "considered_update" not in df["steps"][0]
     assert bff == pytest.approx(_bff_ktas(load_vehicle(ids["edited"]).with_params(est)), abs=1e-9)
     assert abs(bff - _bff_ktas(load_vehicle("ffad").with_params(est))) > 1.0
     rec = d["vehicle_record"]

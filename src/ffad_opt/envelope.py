@@ -124,6 +124,10 @@ class StepPrediction:
     adequacy: dict | None = None
     #: ``--auto-structure``: the :class:`~ffad_opt.identify.models.aeroelastic.structure_choice.StructureChoice` of this step
     structure: object = None
+    #: the considered parameters updated by the data (``consider_mode = "update"``): the
+    #: prediction's vehicle is the start vehicle with ``estimates`` and these
+    #: (``{values, prior_sd, posterior_sd, iterations, converged}``); None otherwise
+    considered_update: dict | None = None
 
     @property
     def adequate(self) -> bool | None:
@@ -138,6 +142,8 @@ class StepPrediction:
              "test_points": [t.as_dict() for t in self.test_points], "identify_s": self.identify_s}
         if self.structure is not None:
             d["structure"] = self.structure.as_dict()
+        if self.considered_update is not None:
+            d["considered_update"] = self.considered_update
         return d
 
 
@@ -578,7 +584,8 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
             notes.append(f"k = {k}: warning: {verdict.warning()}")
         steps.append(StepPrediction(k, labels[:k], dict(zip(free, map(float, r.values[:len(free)]))), sd,
                                     bool(r.converged), pts, _classical(tests[:k], float(altitude_ft), classical_from),
-                                    tests[:k], time.perf_counter() - t1, vd, structure=choices[k - 1]))
+                                    tests[:k], time.perf_counter() - t1, vd, structure=choices[k - 1],
+                                    considered_update=_update_record(cs) if consider_mode == "update" else None))
     _, dres = _boundary(vehicle, float(altitude_ft), speed_range_kt)
     notes += [f"default model: {r.describe()}" for r in dres.range_limits]
     default = {}
@@ -607,6 +614,20 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
                                           "source": vehicle.prior_sources.get(c, "")} for c in considered},
                           structure=choices[-1], classical_from=classical_from if modal_estimates else None,
                           consider_mode=consider_mode)
+
+
+def _update_record(update) -> dict | None:
+    """What a step records of the update of its considered parameters (the prediction's vehicle
+    is the start vehicle with the estimates and these values)."""
+    if update is None:
+        return None
+    nf = len(update.free)
+    post = np.sqrt(np.clip(np.diag(update.covariance["cramer-rao"])[nf:], 0, None))
+    return {"values": dict(zip(update.considered, map(float, update.values[nf:]))),
+            "free_values": dict(zip(update.free, map(float, update.values[:nf]))),
+            "prior_sd": dict(zip(update.considered, map(float, update.sd))),
+            "posterior_sd": dict(zip(update.considered, map(float, post))),
+            "iterations": int(update.iterations), "converged": bool(update.converged)}
 
 
 CONSIDER_MODES = ("update", "fixed")
