@@ -16,7 +16,18 @@ both the plain and the control-variate ratios are printed with their standard er
 (bootstrap, 2000 resamples).  Final line ``considered_variance_ratio: X`` (control variate;
 goal 0.9-1.1).
 
-Usage: python bench/consider_mc.py [--draws 40] [--seed 7] [--scale 1.0]
+``--mode update`` (the tool's default, :mod:`ffad_opt.identify.core.prior_update`): the
+considered parameters are estimated with the free ones, their priors as pseudo-measurements.
+The part of the interval the priors make is then ``g' A^-1 P^-1 A^-1 g`` (``A`` the posterior
+information, ``g`` the speed sensitivities to every updated name): the spread of the
+prediction when the prior *means* (the vehicle file's values) are drawn from the priors, the
+logs unchanged.  Monte Carlo: draw the vehicle values ``c_j``, identify again with the vehicle
+at ``c_j``, update with priors centred at ``c_j``, re-solve the BFF point at the updated
+vehicle; control variate ``L_j = g' A^-1 P^-1 (c_j - c0)`` (variance = the stated part,
+exactly).  The sampling of the logs themselves (the noise part) is checked by the coverage
+benches (bench/model_form.py).
+
+Usage: python bench/consider_mc.py [--draws 40] [--seed 7] [--scale 1.0] [--mode update|fixed]
 (``--scale s`` draws from priors s times their size: s < 1 shows the first-order limit.)
 """
 from __future__ import annotations
@@ -35,6 +46,7 @@ def main(argv=None) -> int:
     ap.add_argument("--draws", type=int, default=40)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--scale", type=float, default=1.0)
+    ap.add_argument("--mode", choices=("update", "fixed"), default="update")
     args = ap.parse_args(argv)
     if args.draws < 5 or not args.scale > 0:
         print("consider_mc: error: --draws must be at least 5 and --scale positive", file=sys.stderr)
@@ -64,6 +76,8 @@ def main(argv=None) -> int:
     ident = identify_ffad_logs(logs, base, free=FREE, simulators=sims, **opts)
     theta = np.asarray(ident.result.values[:len(FREE)], float)
     cons = considered_names(base, FREE)
+    if args.mode == "update":
+        return _update_mc(args, spec, logs, base, opts, sims, ident, cons, t0)
     cs = consider_sensitivity(ident, logs, base, FREE, cons, opts, sims)
     pts, _ = predict_flutter(base, FREE, ident.result, spec.altitude_ft, consider=cs)
     p = pts["eta1"]
@@ -115,6 +129,72 @@ def main(argv=None) -> int:
     print(f"Monte Carlo ({len(V)} draws solved of {args.draws}, re-identified): sd {np.std(dev, ddof=1):.4f} kt, "
           f"mean shift {np.mean(V) - p['speed_ktas']:+.4f} kt; rms of (V - linear) {np.sqrt(np.mean((V - p['speed_ktas'] - L) ** 2)):.4f} kt")
     print(f"variance ratio MC / first order: plain {plain:.3f} +- {boot[:, 0].std():.3f}, "
+          f"control variate {cv:.3f} +- {boot[:, 1].std():.3f}")
+    print(f"elapsed_s: {time.perf_counter() - t0:.0f}")
+    print(f"considered_variance_ratio: {cv:.3f}")
+    return 0
+
+
+def _update_mc(args, spec, logs, base, opts, sims, ident, cons, t0) -> int:
+    from ffad_opt.envelope import _boundary, predict_flutter
+    from ffad_opt.flutter.sensitivity import BoundarySensitivity, ResolveProblem, resolve_points
+    from ffad_opt.identify.core.prior_update import update_considered
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
+    from ffad_opt.units import FPS_TO_KT
+
+    pu = update_considered(ident, logs, base, FREE, cons, opts, sims)
+    pts, _ = predict_flutter(base, FREE, ident.result, spec.altitude_ft, consider=pu)
+    p = pts["eta1"]
+    var_p = p["variance"]["speed_ktas2"]["considered"] * args.scale ** 2
+    veh = base.with_params(dict(zip(pu.names, map(float, pu.values))), note="updated")
+    solver, res = _boundary(veh, spec.altitude_ft, (30.0, 120.0))
+    bs = BoundarySensitivity(solver.fm, pu.names)
+    bff = [q for q in res.points if q.genesis_mode == "eta1"][:1]
+    sens = bs.all(bff)
+    prob = ResolveProblem.of(bs, sens)
+    g = sens[0].dspeed_fps * FPS_TO_KT
+    gain = (g @ pu.prior_columns) / pu.sd ** 2      # dV / d(prior mean)
+    c0 = np.array([base.params[c] for c in cons])
+    sd = pu.sd * args.scale
+    rng = np.random.default_rng(args.seed)
+    V, L, iters = [], [], []
+    for j in range(args.draws):
+        c = c0 + sd * rng.standard_normal(len(cons))
+        vj = base.with_params(dict(zip(cons, map(float, c))), note="prior draw")
+        rj = identify_ffad_logs(logs, vj, free=FREE, simulators=sims,
+                                start=dict(zip(FREE, map(float, ident.result.values[:len(FREE)]))), **opts)
+        uj = update_considered(rj, logs, vj, FREE, cons, opts, sims)
+        v, _ = resolve_points(prob, np.asarray(uj.values, float)[None, :])
+        V.append(float(v[0, 0]) * FPS_TO_KT)
+        L.append(float(gain @ (c - c0)))
+        iters.append(uj.iterations)
+        print(f"  draw {j + 1:>3}: V {V[-1]:.4f} kt (linear {p['speed_ktas'] + L[-1]:.4f}), update "
+              f"{uj.iterations} it, {'converged' if uj.converged else 'NOT converged'}", flush=True)
+    V, L = np.array(V), np.array(L)
+    ok = np.isfinite(V)
+    V, L = V[ok], L[ok]
+
+    def ratios(idx):
+        v, lin = V[idx], L[idx]
+        plain = np.var(v, ddof=1) / var_p
+        r = v - np.mean(v) - (lin - np.mean(lin))
+        cv = (var_p + np.var(r, ddof=1) + 2 * np.cov(lin, r)[0, 1]) / var_p
+        return plain, cv
+
+    plain, cv = ratios(np.arange(len(V)))
+    boot = np.array([ratios(rng.integers(0, len(V), len(V))) for _ in range(2000)])
+    tot = p["variance"]["speed_ktas2"]
+    print()
+    print(f"campaign seed 1, {len(cons)} considered parameters updated by the data, priors x {args.scale:g}; "
+          f"BFF {p['speed_ktas']:.4f} KTAS; update {pu.iterations} iterations")
+    print(f"stated sd: total {np.sqrt(tot['total']):.4f} kt = noise part {np.sqrt(tot['estimated']):.4f} (+) prior part "
+          f"{np.sqrt(tot['considered']):.4f} kt; estimates alone {p['speed_ktas_stderr_estimated']:.4f} kt; largest prior "
+          "terms: " + ", ".join(f"{c['name']} {100 * c['fraction_of_total']:.1f} %"
+                                for c in p["variance"]["largest_considered"][:3]))
+    print(f"Monte Carlo ({len(V)} draws of the vehicle values, re-identified and updated): sd {np.std(V, ddof=1):.5f} kt, "
+          f"mean shift {np.mean(V) - p['speed_ktas']:+.5f} kt; rms of (V - linear) "
+          f"{np.sqrt(np.mean((V - p['speed_ktas'] - L) ** 2)):.5f} kt")
+    print(f"variance ratio MC / stated prior part: plain {plain:.3f} +- {boot[:, 0].std():.3f}, "
           f"control variate {cv:.3f} +- {boot[:, 1].std():.3f}")
     print(f"elapsed_s: {time.perf_counter() - t0:.0f}")
     print(f"considered_variance_ratio: {cv:.3f}")

@@ -288,7 +288,12 @@ def updated_identified(ident: IdentifiedParameters, vehicle):
     key = "corrected" if ident.kind == "corrected" else "cramer-rao"
     C = np.asarray(pu.covariance[key], float)
     check_psd(C, f"{where}: prior_update covariance ({key})")
-    return replace(ident, names=pu.names, estimates=np.asarray(pu.values, float), covariance=0.5 * (C + C.T)), pu
+    warns = ident.warnings
+    if not pu.converged:
+        warns = warns + (f"the update of the considered parameters recorded in {where} did not converge "
+                         f"({pu.iterations} iterations): its values are the last iterate",)
+    return replace(ident, names=pu.names, estimates=np.asarray(pu.values, float), covariance=0.5 * (C + C.T),
+                   warnings=warns), pu
 
 
 def apply_update(ub: UncertainBoundary, update, c_theta, vehicle) -> None:

@@ -30,6 +30,9 @@ class LinearisationPoint:
     lengths: tuple
     simulate_sens: Callable
     method: str
+    #: quantities held as variances in ``theta`` (filter-error process noise: named by its
+    #: standard deviation)
+    variance_names: tuple = ()
 
     def information(self, theta=None):
         """``(M, G, E, dY)`` at ``theta`` (default: the point): ``M = sum S' W S``, the
@@ -69,8 +72,11 @@ def linearisation_point(prob, method: str, at: Mapping[str, float], R=None,
         fp.simulate_sens(theta)                 # fixes the filter's R at this point
         w = 1.0 / np.asarray(fp.relaxation.current_R(), float).ravel()
         lengths = tuple(getattr(fp, "lengths", (len(fp.Z),)))
+        from ..methods.filter_error.problem import all_noise_names
+
+        noise = set(all_noise_names(fp.model))
         return LinearisationPoint(tuple(fp.names), theta, np.asarray(fp.Z, float), w, lengths,
-                                  fp.simulate_sens, "fem")
+                                  fp.simulate_sens, "fem", tuple(n for n in fp.names if n in noise))
     theta = np.asarray(prob.start_vector(dict(at)), float)
     _missing(theta, prob.names)
     if r is None:

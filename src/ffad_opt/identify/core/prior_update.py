@@ -202,6 +202,23 @@ class PriorUpdate:
                    tuple(float(s) for s in d.get("steps_posterior_sd", ())))
 
 
+R_ROUNDS = 4
+"""Rounds of (Gauss-Newton with the noise covariance held, noise covariance re-estimated at the
+result) of :func:`update_considered`."""
+
+R_TOL = 1e-3
+"""The rounds stop when no noise variance changes by more than this fraction."""
+
+
+def _named_values(point, theta) -> dict:
+    """The point's quantities by name at ``theta`` (filter-error process noise back to its
+    standard deviation, the form ``information_at`` takes)."""
+    out = {}
+    for n, v in zip(point.names, np.asarray(theta, float)):
+        out[n] = float(np.sqrt(max(v, 0.0))) if n in point.variance_names else float(v)
+    return out
+
+
 def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Sequence[str],
                       identify_options: Mapping | None = None, simulators: dict | None = None
                       ) -> PriorUpdate | None:
@@ -219,13 +236,29 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
     res = ident.result
     at = {**dict(zip(res.names, map(float, res.values))), **{c: float(vehicle.params[c]) for c in considered}}
     opts = {k: v for k, v in dict(identify_options or {}).items() if k not in ("max_iter", "tol", "optimizer")}
-    point = identify_ffad_logs(logs, vehicle, free=free + considered, simulators=simulators,
-                               information_at=at, information_R=res.R, information_point=True, **opts)
-    names = list(point.names)
+    at0 = dict(at)
     pri = dict(vehicle.priors)
-    ic = [names.index(c) for c in considered]
     sd = np.array([float(pri[c]) for c in considered])
-    fit = gauss_newton_with_priors(point, ic, sd)
+    mean = np.array([float(vehicle.params[c]) for c in considered])
+    R = np.diag(np.asarray(res.R, float)).copy() if np.ndim(res.R) == 2 else np.asarray(res.R, float).copy()
+    iterations, steps = 0, ()
+    for _ in range(R_ROUNDS):
+        point = identify_ffad_logs(logs, vehicle, free=free + considered, simulators=simulators,
+                                   information_at=at, information_R=R, information_point=True, **opts)
+        names = list(point.names)
+        ic = [names.index(c) for c in considered]
+        fit = gauss_newton_with_priors(point, ic, sd, prior_mean=mean)
+        iterations, steps = iterations + fit.iterations, steps + fit.steps
+        # the noise covariance at the updated point (the residual or innovation variances): the
+        # answer then does not depend on the fit with the considered parameters at their means
+        E = point.information(fit.theta)[2]
+        r_new = np.nanmean(np.asarray(E, float) ** 2, axis=0)
+        at = _named_values(point, fit.theta)
+        change = float(np.max(np.abs(np.log(r_new / R))))
+        R = r_new
+        if change < R_TOL:
+            break
+    fit = replace(fit, iterations=iterations, steps=steps)
     vfree = tuple(f for f in free if f in vehicle.params)   # timing elements are not flutter parameters
     iv = [names.index(n) for n in vfree + considered]
     Ai = np.linalg.inv(fit.A)
@@ -234,7 +267,7 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
     data_r, _ = replace(fit, B=fit.A - np.diag(fit.pinv)).covariances()   # white residuals: B = M
     sub = np.ix_(iv, iv)
     cov = {"corrected": (data_c + prior)[sub], "cramer-rao": (data_r + prior)[sub]}
-    start = np.array([float(at[n]) for n in vfree + considered])
+    start = np.array([float(at0[n]) for n in vfree + considered])
     return PriorUpdate(vfree, considered, sd, start, fit.theta[iv], cov,
                        {"corrected": data_c[sub], "cramer-rao": data_r[sub]}, prior[sub], Ai[np.ix_(iv, ic)],
                        fit.iterations, fit.converged, fit.steps,
