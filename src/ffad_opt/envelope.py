@@ -427,7 +427,9 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
                 consider_point(d, iv.speed_ktas_sensitivity, bsc.all([p])[0], consider,
                                normal_quantile(confidence), float(altitude_ft))
     if notes is not None:
-        notes += [w for w in ub.warnings() if w not in notes] + [r.describe() for r in res.range_limits]
+        # the adequacy of the identification is the caller's (envelope computes the verdict itself)
+        skip = {ub.adequacy_line()}
+        notes += [w for w in ub.warnings() if w not in notes and w not in skip] + [r.describe() for r in res.range_limits]
     return out, dict(zip(free, map(float, np.sqrt(np.clip(np.diag(C), 0, None)))))
 
 

@@ -34,8 +34,13 @@ def format_envelope(res: EnvelopeResult) -> str:
             f"{t.damping[g]:9.4f} {t.margin[g]:11.4g}" for g in BRANCHES))
     cons = bool(res.considered)
     if cons:
-        lines.append(f"intervals include {len(res.considered)} considered parameters (vehicle priors, not estimated: "
-                     "consider covariance); 'estimated part': the interval of the estimates' covariance alone")
+        if getattr(res, "consider_mode", "update") == "update":
+            lines.append(f"intervals include {len(res.considered)} considered parameters (vehicle priors, updated by the "
+                         "data: joint estimate with the priors); 'estimated part': the interval of the estimates' "
+                         "covariance alone, the considered parameters at their vehicle values")
+        else:
+            lines.append(f"intervals include {len(res.considered)} considered parameters (vehicle priors, not estimated: "
+                         "consider covariance); 'estimated part': the interval of the estimates' covariance alone")
     if any(t.modal is not None for t in res.test_points):
         lines += _modal_lines(res)
     for g, short in BRANCHES.items():

@@ -105,7 +105,11 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
             d = np.linalg.solve(A, g)
             post_sd = np.sqrt(np.clip(np.diag(np.linalg.inv(A)), 1e-300, None))
         except np.linalg.LinAlgError:
-            break
+            from ffad_opt.errors import IdentificationError
+
+            raise IdentificationError("update of the considered parameters: the joint information matrix is "
+                                      "singular (a free quantity the data do not determine); --no-consider or "
+                                      "--consider-mode fixed") from None
         big = float(np.max(np.abs(d) / post_sd))
         steps.append(big)
         lam, accepted = 1.0, False
