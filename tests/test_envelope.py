@@ -72,6 +72,15 @@ def test_envelope_predicts_the_truth_bff(campaign, capsys):
             top = p["variance"]["largest_considered"]
             assert 1 <= len(top) <= 5 and all(t["name"] in d["considered"] for t in top)
     assert d["errors_kt"][-1]["model_adequate"] is True
+    # the considered parameters are updated by the data (the default): each step records the
+    # prediction's vehicle, every posterior sd is at most the prior's; the verdict is the
+    # envelope's own, so no "adequacy unknown" note
+    assert d["consider_mode"] == "update"
+    for st in d["steps"]:
+        cu = st["considered_update"]
+        assert cu["converged"] and set(cu["values"]) == set(d["considered"])
+        assert all(cu["posterior_sd"][c] <= cu["prior_sd"][c] * (1 + 1e-9) for c in cu["values"])
+    assert not any("adequacy unknown" in n for n in d["notes"])
     # classical predictions: nothing to extrapolate from one point; two points give a line
     c1, c2 = d["steps"][0]["classical"], d["steps"][1]["classical"]
     assert c1["damping_linear"]["speed_ktas"] is None and "two" in c1["damping_linear"]["note"]
@@ -88,6 +97,7 @@ def test_envelope_table_and_plot(campaign, env_json, capsys):
     code = main(["envelope", *logs, "--free", FREE])
     text = capsys.readouterr().out
     assert code == 0 and "BFF KTAS" in text and "truth (sidecars)" in text and "ZW" in text
+    assert "considered parameters (vehicle priors, updated by the data" in text and "adequacy unknown" not in text
 
 
 @pytest.mark.parametrize("argv, pattern", [
