@@ -138,6 +138,9 @@ def test_prediction_from_the_update_splits_its_variance_and_beats_the_fixed_one(
     # far narrower than holding the priors fixed, never narrower than the estimates alone
     assert p["speed_ktas_stderr"] < 0.5 * fx["eta1"]["speed_ktas_stderr"]
     assert p["speed_ktas_stderr"] >= p["speed_ktas_stderr_estimated"]
+    # the estimated part is the fixed-parameter prediction's own interval, at its own point
+    assert p["speed_ktas_estimated"] == pytest.approx(fx["eta1"]["speed_ktas"], rel=1e-12)
+    assert p["speed_ktas_interval_estimated"] == pytest.approx(fx["eta1"]["speed_ktas_interval_estimated"], rel=1e-12)
 
 
 def test_identify_consider_then_flutter_boundary_uses_the_update(tmp_path, capsys):
@@ -170,6 +173,10 @@ def test_identify_consider_then_flutter_boundary_uses_the_update(tmp_path, capsy
     assert main(["flutter-boundary", "--identified", str(idf), "--altitudes-ft", "3000", "--json",
                  "--consider-mode", "fixed"]) == 0
     fixed = json.loads(capsys.readouterr().out)
+    # the estimated part is the prediction of the estimates alone (the file without the update)
+    pf = [q for q in fixed["points"] if q["genesis_mode"] == "eta1"][0]
+    assert p["speed_ktas_estimated"] == pytest.approx(pf["speed_ktas"], rel=1e-12)
+    assert p["speed_ktas_interval_estimated"] == pytest.approx(pf["speed_ktas_interval_estimated"], rel=1e-12)
     assert fixed["identified"]["considered"]["estimate_sensitivity"] == "from the ID file (identify --consider)"
     for bad, msg in (([1, 2], "'prior_update' must be an object"),
                      ({**pu, "prior_sd": {**pu["prior_sd"], "zeta2": 0.5}}, "other priors")):

@@ -392,6 +392,14 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
                               note="identified (envelope)" + (", considered parameters updated" if update else ""))
     solver, res = _boundary(veh, altitude_ft, speed_range_kt)
     ub = uncertain_boundary(solver, res, ident, confidence)
+    alone = {}
+    if update is not None:   # the estimates alone, the considered parameters at the vehicle values
+        id0 = IdentifiedParameters(path="(envelope)", vehicle=vehicle.name, names=tuple(free), estimates=est,
+                                   covariance=0.5 * (C + C.T), kind=ident.kind, nuisance=ident.nuisance)
+        s0, r0 = _boundary(vehicle.with_params(dict(zip(free, map(float, est))), note="identified (envelope)"),
+                           altitude_ft, speed_range_kt)
+        for p0, iv0 in zip(r0.points, uncertain_boundary(s0, r0, id0, confidence).intervals):
+            alone.setdefault(p0.genesis_mode, (p0.speed_ktas, iv0.speed_ktas_stderr))
     # the other covariance's standard error of the same points (same sensitivities), for comparison
     other = result.covariance if kind == "corrected" else result.covariance_corrected
     other = None if other is None else np.asarray(other, float)[np.ix_(ix, ix)]
@@ -418,7 +426,7 @@ def predict_flutter(vehicle, free, result, altitude_ft, speed_range_kt=(30.0, 12
             out[p.genesis_mode] = d
             if update is not None:
                 update_point(d, iv.speed_ktas_sensitivity, update, "corrected" if kind == "corrected" else "cramer-rao",
-                             C, normal_quantile(confidence))
+                             alone.get(p.genesis_mode), normal_quantile(confidence))
             elif consider is not None:
                 if bsc is None:
                     from ffad_opt.flutter.sensitivity import BoundarySensitivity

@@ -225,7 +225,7 @@ def run(args) -> int:
             for ext in ("png", "svg"):
                 writes.check(plot_dir / f"{stem}.{ext}", "--plot", make_dirs=True)
 
-    ident = id_vehicle = id_check = update = c_theta = None
+    ident = id_vehicle = id_check = update = ident0 = None
     if args.identified is not None:
         from ffad_opt.flutter.uncertainty import read_identified
         from ffad_opt.vehicle import load_vehicle
@@ -239,7 +239,7 @@ def run(args) -> int:
         if not args.no_consider and args.consider_mode == "update":
             from ffad_opt.flutter.uncertainty import updated_identified
 
-            c_theta = ident.covariance
+            ident0 = ident
             ident, update = updated_identified(ident, id_vehicle)
     elif args.monte_carlo is not None or args.workers is not None or args.scheduler is not None:
         raise InputError("--monte-carlo / --workers / --scheduler need --identified ID.json")
@@ -280,9 +280,11 @@ def run(args) -> int:
                                              args.workers, args.scheduler, mc_bar, units=units,
                                              accept_long_run=args.accept_long_run, notify=notify)
             if update is not None:
-                from ffad_opt.flutter.uncertainty import apply_update
+                from ffad_opt.flutter.uncertainty import apply_update, uncertain_boundary
 
-                apply_update(uncertain, update, c_theta, id_vehicle)
+                # the estimates alone (the considered parameters at the vehicle values): the estimated part
+                s0, r0 = _solve(args.vehicle, alts, speed, residualize, truncate, args, None, ident0, id_vehicle)
+                apply_update(uncertain, update, uncertain_boundary(s0, r0, ident0, args.confidence), id_vehicle)
             elif not args.no_consider:
                 from ffad_opt.flutter.uncertainty import apply_consider
 

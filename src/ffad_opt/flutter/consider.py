@@ -71,26 +71,27 @@ def consider_point(d: dict, s_theta: dict, s_c, consider, z: float, altitude_ft:
                                for j in order if contrib[j] > 0]}
 
 
-def update_point(d: dict, s_all: dict, update, kind: str, c_theta, z: float, top: int = 5) -> None:
+def update_point(d: dict, s_all: dict, update, kind: str, estimated, z: float, top: int = 5) -> None:
     """Split the variance of the point dict ``d``, predicted at the updated estimate of
     ``update`` (:class:`~ffad_opt.identify.core.prior_update.PriorUpdate`) with its joint
     ``kind`` covariance (``"corrected"`` / ``"cramer-rao"``; the interval is already the total
     one), into the data part and the prior part (``variance``, the largest considered
     contributors by their exact additive terms), with ``s_all`` the speed sensitivities (kt
-    per unit) to every name of the update.  ``speed_ktas_interval_estimated``: the interval
-    with every considered parameter exactly at its vehicle value (the estimates' covariance
-    ``c_theta`` over ``update.free``, what the interval was before issue 14)."""
+    per unit) to every name of the update.  ``estimated``: ``(speed_ktas, stderr)`` of the same
+    point predicted from the estimates alone, every considered parameter at its vehicle value
+    (what the prediction was before issue 14), or None when that vehicle has no such point;
+    it becomes ``speed_ktas_estimated`` and ``speed_ktas_interval_estimated``."""
     g = np.array([float(s_all[n]) for n in update.names])
     nf = len(update.free)
     var_d = float(g @ update.data[kind] @ g)
     contrib = update.prior_contributions(g)
     var_p = float(np.sum(contrib))
     tot = var_d + var_p
-    gt = g[:nf]
-    var_e = float(gt @ np.asarray(c_theta, float) @ gt) if nf else 0.0
-    v = float(d["speed_ktas"])
-    d["speed_ktas_stderr_estimated"] = math.sqrt(max(var_e, 0.0))
-    d["speed_ktas_interval_estimated"] = [v - z * math.sqrt(max(var_e, 0.0)), v + z * math.sqrt(max(var_e, 0.0))]
+    if estimated is not None:
+        ve, se = float(estimated[0]), float(estimated[1])
+        d["speed_ktas_estimated"] = ve
+        d["speed_ktas_stderr_estimated"] = se
+        d["speed_ktas_interval_estimated"] = [ve - z * se, ve + z * se]
     post = np.sqrt(np.clip(np.diag(update.covariance[kind])[nf:], 0, None))
     order = np.argsort(-contrib)[:top]
     d["variance"] = {

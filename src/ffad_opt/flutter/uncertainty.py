@@ -296,19 +296,25 @@ def updated_identified(ident: IdentifiedParameters, vehicle):
                    warnings=warns), pu
 
 
-def apply_update(ub: UncertainBoundary, update, c_theta, vehicle) -> None:
+def apply_update(ub: UncertainBoundary, update, alone: UncertainBoundary | None, vehicle) -> None:
     """Split the intervals of ``ub`` (solved at the updated estimate with the joint covariance,
     :func:`updated_identified`) into the noise and the priors' parts
-    (:func:`.consider.update_point`); ``c_theta`` the estimates' own covariance (the
-    estimated-only interval)."""
+    (:func:`.consider.update_point`); ``alone`` the boundary of the estimates alone (the
+    considered parameters at the vehicle values, the file's own covariance): its point of the
+    same altitude and genesis gives the estimated-only interval."""
     from .consider import update_point
 
     key = "corrected" if ub.identified.kind == "corrected" else "cramer-rao"
     z = normal_quantile(ub.confidence)
+    same = {}
+    if alone is not None:
+        for p0, iv0 in zip(alone.result.points, alone.intervals):
+            same.setdefault((round(p0.altitude_ft, 6), p0.genesis_mode), (p0.speed_ktas, iv0.speed_ktas_stderr))
     for pt, iv in zip(ub.result.points, ub.intervals):
         d = {"speed_ktas": pt.speed_ktas}
-        update_point(d, iv.speed_ktas_sensitivity, update, key, c_theta, z)
-        iv.speed_ktas_interval_estimated = d["speed_ktas_interval_estimated"]
+        update_point(d, iv.speed_ktas_sensitivity, update, key, same.get((round(pt.altitude_ft, 6), pt.genesis_mode)), z)
+        iv.speed_ktas_interval_estimated = d.get("speed_ktas_interval_estimated")
+        iv.speed_ktas_estimated = d.get("speed_ktas_estimated")
         iv.variance = d["variance"]
     ub.consider = {"parameters": {c: {"prior_sd": float(vehicle.priors[c]), "unit": vehicle.units.get(c, "-"),
                                       "source": vehicle.prior_sources.get(c, "")} for c in update.considered},
@@ -407,6 +413,8 @@ class PointInterval:
     #: estimated-only interval (the interval fields above are then the total ones)
     variance: dict | None = None
     speed_ktas_interval_estimated: list | None = None
+    #: with the considered parameters updated (:func:`apply_update`): the point of the estimates alone
+    speed_ktas_estimated: float | None = None
 
     @property
     def suspect(self) -> bool:
@@ -421,6 +429,8 @@ class PointInterval:
              "interval_suspect": self.suspect, "interval_warnings": list(self.warnings)}
         if self.variance is not None:
             d["speed_ktas_interval_estimated"] = self.speed_ktas_interval_estimated
+            if self.speed_ktas_estimated is not None:
+                d["speed_ktas_estimated"] = self.speed_ktas_estimated
             d["variance"] = self.variance
         if self.monte_carlo is not None:
             d["speed_ktas_mc_interval"] = self.monte_carlo["speed_ktas_interval"]

@@ -94,8 +94,14 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
     n = len(theta)
     pinv = np.zeros(n)
     pinv[idx] = 1.0 / sd ** 2
+    positive = np.array([i for i, nm in enumerate(point.names) if nm in set(point.variance_names)], int)
     M, G, E, dY = point.information(theta)
     J = _cost(E, point.w, theta, idx, mean, sd)
+    if not np.isfinite(J):
+        from ffad_opt.errors import IdentificationError
+
+        raise IdentificationError("update of the considered parameters: the model cannot be simulated at the "
+                                  "estimate (non-finite outputs); --no-consider or --consider-mode fixed")
     steps, converged, it = [], False, 0
     for it in range(1, max_iter + 1):
         A = M + np.diag(pinv)
@@ -115,6 +121,9 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
         lam, accepted = 1.0, False
         for _ in range(9):
             trial = theta + lam * d
+            if positive.size and np.any(trial[positive] <= 0):   # a process-noise variance must stay positive
+                lam *= 0.5
+                continue
             Mt, Gt, Et, dYt = point.information(trial)
             Jt = _cost(Et, point.w, trial, idx, mean, sd)
             if Jt <= J + 1e-12 * abs(J):
@@ -245,13 +254,21 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
     sd = np.array([float(pri[c]) for c in considered])
     mean = np.array([float(vehicle.params[c]) for c in considered])
     R = np.diag(np.asarray(res.R, float)).copy() if np.ndim(res.R) == 2 else np.asarray(res.R, float).copy()
-    iterations, steps = 0, ()
+    from ffad_opt.errors import IdentificationError
+
+    iterations, steps, fit = 0, (), None
     for _ in range(R_ROUNDS):
-        point = identify_ffad_logs(logs, vehicle, free=free + considered, simulators=simulators,
-                                   information_at=at, information_R=R, information_point=True, **opts)
-        names = list(point.names)
-        ic = [names.index(c) for c in considered]
-        fit = gauss_newton_with_priors(point, ic, sd, prior_mean=mean)
+        try:
+            point = identify_ffad_logs(logs, vehicle, free=free + considered, simulators=simulators,
+                                       information_at=at, information_R=R, information_point=True, **opts)
+            names = list(point.names)
+            ic = [names.index(c) for c in considered]
+            new = gauss_newton_with_priors(point, ic, sd, prior_mean=mean)
+        except IdentificationError:
+            if fit is None:
+                raise
+            break   # the re-estimated noise covariance gives no filter at that point: keep the last round
+        fit = new
         iterations, steps = iterations + fit.iterations, steps + fit.steps
         # the noise covariance at the updated point (the residual or innovation variances): the
         # answer then does not depend on the fit with the considered parameters at their means
