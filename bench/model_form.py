@@ -27,6 +27,7 @@ intervals), the median BFF interval widths.  Final line ``honest_fraction: X``: 
 every run of every case, the fraction covered or flagged.
 
 Usage: python bench/model_form.py [--seeds 2] [--first-seed 1] [--cases true,servo,...] [--json OUT]
+[--consider-mode update|fixed]
 Default (2 seeds, 9 configurations, 18 campaigns) ~15 min on the 2 shared cores once the compile
 cache is warm (the first run compiles the filter libraries of the freed elements: a freed
 ``output_delay_s`` puts Pade states on every response channel, several minutes of C compile on
@@ -128,6 +129,8 @@ def main(argv=None) -> int:
     ap.add_argument("--first-seed", type=int, default=1)
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--json", default=None, metavar="OUT.json")
+    ap.add_argument("--consider-mode", choices=("update", "fixed"), default="update",
+                    help="the considered parameters updated by the data (default, the tool's) or held fixed")
     args = ap.parse_args(argv)
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
     bad = [c for c in cases if c not in CASES]
@@ -142,7 +145,7 @@ def main(argv=None) -> int:
     t0 = time.perf_counter()
     for case, freed in configs:
         for s in seeds:
-            r = run(case, s, freed, sims)
+            r = run(case, s, freed, sims, consider_mode=args.consider_mode)
             rows.append(r)
             print(f"  {case:<8} {'freed' if r['freed'] else '':<5} seed {s}: BFF error {r['error_kt']:+.3f} kt, "
                   f"BT error {r['bt_error_kt']:+.3f} kt, "
@@ -173,6 +176,10 @@ def main(argv=None) -> int:
               f"{sum(not r['adequate'] for r in tr) / len(tr):.2f}, median width {np.median([r['width_kt'] for r in tr]):.3f} kt "
               f"= {np.median([r['width_kt'] for r in tr]) / np.median([r['width_estimated_kt'] for r in tr]):.1f}x the "
               "estimated-only (pre-issue-14) width")
+    fr = [r for r in rows if r["freed"]]
+    if fr:
+        print(f"element freed: coverage {sum(r['covered'] for r in fr) / len(fr):.2f} ({len(fr)} runs)")
+    print(f"considered parameters: {args.consider_mode}")
     print(f"elapsed_s: {time.perf_counter() - t0:.0f}")
     if args.json:
         from pathlib import Path
