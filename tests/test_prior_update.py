@@ -178,10 +178,67 @@ def test_identify_consider_then_flutter_boundary_uses_the_update(tmp_path, capsy
     assert p["speed_ktas_estimated"] == pytest.approx(pf["speed_ktas"], rel=1e-12)
     assert p["speed_ktas_interval_estimated"] == pytest.approx(pf["speed_ktas_interval_estimated"], rel=1e-12)
     assert fixed["identified"]["considered"]["estimate_sensitivity"] == "from the ID file (identify --consider)"
+    names = list(pu["names"])
+    swapped = names[:3] + [names[4], names[3]] + names[5:]
+    c0 = names[3]
     for bad, msg in (([1, 2], "'prior_update' must be an object"),
-                     ({**pu, "prior_sd": {**pu["prior_sd"], "zeta2": 0.5}}, "other priors")):
+                     ({**pu, "prior_sd": {**pu["prior_sd"], "zeta2": 0.5}}, "not the sum of its data and prior"),
+                     ({**pu, "names": swapped}, "followed by the considered ones"),
+                     ({**pu, "names": names[:-1]}, "followed by the considered ones"),
+                     ({**pu, "names": names + [names[0]]}, "repeat"),
+                     ({**pu, "iterations": float("inf")}, "iterations must be"),
+                     ({**pu, "converged": "false"}, "converged must be"),
+                     ({**pu, "values": {**pu["values"], c0: float("nan")}}, "not a finite number"),
+                     ({**pu, "start": {**pu["start"], c0: 1.5 * pu["start"][c0]}}, "prior means are not")):
         doc["prior_update"] = bad
         idf.write_text(json.dumps(doc))
         assert main(["flutter-boundary", "--identified", str(idf), "--altitudes-ft", "3000"]) == 2
         err = capsys.readouterr().err
         assert msg in err and len(err.strip().splitlines()) == 1
+
+
+def test_update_responds_to_the_prior_means_as_its_covariance_says(wing_case):
+    """The prior part of the covariance is the estimate's response to the prior means:
+    ``d x / d mu_j = A^-1 e_j / sd_j^2`` with ``A`` the observed Hessian.  Oracle: the update made
+    again with the vehicle value of M3 and of a wing deflection moved by +-0.3 prior sd (central
+    differences of converged estimates); tolerance 3 % of the column (with the Gauss-Newton
+    information in place of the Hessian the M3 column is 7.6 % off and the test fails: the
+    reason the Hessian is used)."""
+    from ffad_opt.identify.core.consider import considered_names
+    from ffad_opt.identify.core.prior_update import update_considered
+
+    spec, truth, logs, base, sims, res = wing_case
+    cons = considered_names(base, FREE)
+    pu = update_considered(res, logs, base, FREE, cons, {}, sims)
+    assert pu.curvature == "observed"
+    for c in ("M3", "accel_wing_fwd_deflection1"):
+        j = cons.index(c)
+        h = 0.3 * pu.sd[j]
+        vals = []
+        for sgn in (1, -1):
+            v = base.with_params({c: base.params[c] + sgn * h})
+            vals.append(update_considered(res, logs, v, FREE, cons, {}, sims).values)
+        fd = (vals[0] - vals[1]) / (2 * h)
+        pred = pu.prior_columns[:, j] / pu.sd[j] ** 2
+        assert np.linalg.norm(fd - pred) <= 0.03 * np.linalg.norm(fd), (c, np.linalg.norm(fd - pred) / np.linalg.norm(fd))
+
+
+def test_update_of_a_calm_filter_error_fit_holds_the_gust_at_its_bound(wing_case):
+    """Filter error on calm logs puts the gust's process noise at its bound 0; the update holds
+    it there (active set) and still moves the wrong wing deflections to the truth (3 posterior
+    sd), instead of returning the vehicle values unconverged."""
+    from ffad_opt.identify.core.consider import considered_names
+    from ffad_opt.identify.core.prior_update import update_considered
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
+
+    spec, truth, logs, base, sims, _ = wing_case
+    res = identify_ffad_logs(logs, base, free=FREE, simulators=sims, method="fem")
+    assert res.result["F12_12"].value == pytest.approx(0.0, abs=1e-9)
+    cons = considered_names(base, FREE)
+    pu = update_considered(res, logs, base, FREE, cons, {"method": "fem"}, sims)
+    assert pu.converged, pu.notes
+    assert any("held at a bound" in n and "F12_12" in n for n in pu.notes)
+    for c in WING1:
+        j = pu.names.index(c)
+        post = np.sqrt(pu.covariance["cramer-rao"][j, j])
+        assert abs(pu.values[j] - truth.params[c]) < 3 * post and abs(pu.start[j] - truth.params[c]) > 10 * post

@@ -42,7 +42,7 @@ from typing import Sequence
 
 import numpy as np
 
-from ffad_opt.errors import InputError
+from ffad_opt.errors import IdentificationError, InputError
 from ffad_opt.units import FPS_TO_KT
 
 __all__ = ["BRANCHES", "TestPoint", "StepPrediction", "EnvelopeResult", "envelope", "identification_method",
@@ -577,12 +577,26 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
             notes.extend(nt for nt in ident.notes if nt.startswith(UNCOMMON_NOTE))
         step_notes: list = []
         cs = None
+        step_mode = consider_mode
         if consider and considered:
-            cs = considered_effect(ident, logs[:k], vehicle, free + chosen_at[k - 1], considered, opts, sims,
-                                   consider_mode)
-            if consider_mode == "update" and not cs.converged:
-                step_notes.append(f"warning: the update of the considered parameters did not converge in "
-                                  f"{cs.iterations} iterations (last step {cs.steps[-1]:.2g} posterior sd)")
+            cs, why = None, None
+            if consider_mode == "update":
+                try:
+                    cs = considered_effect(ident, logs[:k], vehicle, free + chosen_at[k - 1], considered, opts,
+                                           sims, "update")
+                except IdentificationError as e:
+                    why = str(e)
+                if cs is not None and not cs.converged:
+                    why = (f"it did not converge in {cs.iterations} iterations"
+                           + (f" ({'; '.join(cs.notes)})" if cs.notes else ""))
+                    cs = None
+                if why is not None:
+                    step_notes.append(f"warning: the update of the considered parameters failed ({why}): they are "
+                                      "held at the vehicle values (consider covariance) in this step")
+                    step_mode = "fixed"
+            if cs is None:
+                cs = considered_effect(ident, logs[:k], vehicle, free + chosen_at[k - 1], considered, opts, sims,
+                                       "fixed")
         pts, sd = predict_flutter(vehicle, free, r, float(altitude_ft), speed_range_kt, confidence, covariance,
                                   notes=step_notes, consider=cs)
         notes += [f"k = {k}: {w}" for w in step_notes]
@@ -595,7 +609,8 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
         steps.append(StepPrediction(k, labels[:k], dict(zip(free, map(float, r.values[:len(free)]))), sd,
                                     bool(r.converged), pts, _classical(tests[:k], float(altitude_ft), classical_from),
                                     tests[:k], time.perf_counter() - t1, vd, structure=choices[k - 1],
-                                    considered_update=_update_record(cs) if consider_mode == "update" else None))
+                                    considered_update=_update_record(cs) if consider and step_mode == "update"
+                                    else None))
     _, dres = _boundary(vehicle, float(altitude_ft), speed_range_kt)
     notes += [f"default model: {r.describe()}" for r in dres.range_limits]
     default = {}
@@ -629,7 +644,9 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
 def _update_record(update) -> dict | None:
     """What a step records of the update of its considered parameters (the prediction's vehicle
     is the start vehicle with the estimates and these values)."""
-    if update is None:
+    from ffad_opt.identify.core.prior_update import PriorUpdate
+
+    if not isinstance(update, PriorUpdate):
         return None
     nf = len(update.free)
     post = np.sqrt(np.clip(np.diag(update.covariance["cramer-rao"])[nf:], 0, None))
@@ -637,7 +654,8 @@ def _update_record(update) -> dict | None:
             "free_values": dict(zip(update.free, map(float, update.values[:nf]))),
             "prior_sd": dict(zip(update.considered, map(float, update.sd))),
             "posterior_sd": dict(zip(update.considered, map(float, post))),
-            "iterations": int(update.iterations), "converged": bool(update.converged)}
+            "iterations": int(update.iterations), "converged": bool(update.converged),
+            "curvature": update.curvature, "notes": list(update.notes)}
 
 
 CONSIDER_MODES = ("update", "fixed")

@@ -397,7 +397,9 @@ def _run_ffad_logs(args, spec, logs=None):
     verdict = ffad_adequacy(ident, _sidecar_noise(args.logs), reference=vehicle.params)
     if structure is not None:
         info["structure"] = structure.as_dict()
+    notes_extra: list = []
     if getattr(args, "consider", False):
+        from ffad_opt.errors import IdentificationError
         from ffad_opt.identify.core.consider import consider_sensitivity, considered_names
 
         cnames = considered_names(vehicle, prob.free)
@@ -412,9 +414,20 @@ def _run_ffad_logs(args, spec, logs=None):
                      method_options=(spec.method_options.get(method, {}) if spec else {}))
         cs = consider_sensitivity(ident, logs, vehicle, prob.free, cnames, copts, sims)
         info["consider"] = cs.as_dict()
-        info["prior_update"] = update_considered(ident, logs, vehicle, prob.free, cnames, copts, sims).as_dict()
+        try:
+            upd = update_considered(ident, logs, vehicle, prob.free, cnames, copts, sims)
+        except IdentificationError as e:   # the fit stands; the update is left out, and said
+            upd = None
+            notes_extra.append(f"warning: --consider: the update of the considered parameters failed ({e}); the ID "
+                               "file has no prior_update (flutter-boundary --identified then holds them fixed)")
+        if upd is not None:
+            if not upd.converged:
+                notes_extra.append("warning: --consider: the update of the considered parameters did not converge"
+                                   + (f" ({'; '.join(upd.notes)})" if upd.notes else ""))
+            info["prior_update"] = upd.as_dict()
     return dict(result=ident.result, ms=None, t=np.concatenate([d.t for d in d0]), info=info,
-                notes=list(prob.notes) + list(ident.notes), units=OUTPUT_UNITS, adequacy=verdict, structure=structure,
+                notes=list(prob.notes) + list(ident.notes) + notes_extra, units=OUTPUT_UNITS, adequacy=verdict,
+                structure=structure,
                 param_units=parameter_units(vehicle, ident.gust), title=f"FFAD ({vehicle.name}) from " + (f"{len(logs)} logs" if len(logs) > 1 else str(args.logs[0])))
 
 

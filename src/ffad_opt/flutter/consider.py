@@ -96,7 +96,7 @@ def update_point(d: dict, s_all: dict, update, kind: str, estimated, z: float, t
     order = np.argsort(-contrib)[:top]
     d["variance"] = {
         "method": "considered parameters updated by the data (joint estimate with their priors): estimated = the "
-                  "noise through the joint estimate, considered = the priors through it (exact additive split)",
+                  "noise through the joint estimate, considered = the priors through it (additive split)",
         "speed_ktas2": {"estimated": var_d, "considered": var_p, "total": tot},
         "considered_fraction": var_p / tot if tot > 0 else 0.0,
         "largest_considered": [{"name": update.considered[j], "prior_sd": float(update.sd[j]),

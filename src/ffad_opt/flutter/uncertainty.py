@@ -268,7 +268,7 @@ def updated_identified(ident: IdentifiedParameters, vehicle):
     where = ident.path
     try:
         pu = PriorUpdate.from_dict(doc, vehicle.priors)
-    except (KeyError, TypeError, ValueError) as e:
+    except (KeyError, TypeError, ValueError, OverflowError) as e:
         raise InputError(f"{where}: prior_update is malformed ({e})") from None
     if tuple(pu.free) != tuple(ident.names):
         raise InputError(f"{where}: prior_update's free parameters {', '.join(pu.free)} are not the estimates "
@@ -285,6 +285,12 @@ def updated_identified(ident: IdentifiedParameters, vehicle):
     if off:
         raise InputError(f"{where}: prior_update was made with other priors than vehicle {vehicle.name!r} has "
                          f"({', '.join(off[:4])}{', ...' if len(off) > 4 else ''}): identify --consider again")
+    nf = len(pu.free)
+    moved = [c for j, c in enumerate(pu.considered)
+             if not math.isclose(float(pu.start[nf + j]), float(vehicle.params[c]), rel_tol=1e-9, abs_tol=1e-15)]
+    if moved:
+        raise InputError(f"{where}: prior_update's prior means are not vehicle {vehicle.name!r}'s values "
+                         f"({', '.join(moved[:4])}{', ...' if len(moved) > 4 else ''}): identify --consider again")
     key = "corrected" if ident.kind == "corrected" else "cramer-rao"
     C = np.asarray(pu.covariance[key], float)
     check_psd(C, f"{where}: prior_update covariance ({key})")

@@ -33,6 +33,11 @@ class LinearisationPoint:
     #: quantities held as variances in ``theta`` (filter-error process noise: named by its
     #: standard deviation)
     variance_names: tuple = ()
+    #: the problem's bounds of ``theta`` (None: none)
+    lower: np.ndarray | None = None
+    upper: np.ndarray | None = None
+    #: the noise weights alone, ``1 / r`` (``w`` includes the problem's output weights)
+    noise_w: np.ndarray | None = None
 
     def information(self, theta=None):
         """``(M, G, E, dY)`` at ``theta`` (default: the point): ``M = sum S' W S``, the
@@ -76,7 +81,8 @@ def linearisation_point(prob, method: str, at: Mapping[str, float], R=None,
 
         noise = set(all_noise_names(fp.model))
         return LinearisationPoint(tuple(fp.names), theta, np.asarray(fp.Z, float), w, lengths,
-                                  fp.simulate_sens, "fem", tuple(n for n in fp.names if n in noise))
+                                  fp.simulate_sens, "fem", tuple(n for n in fp.names if n in noise),
+                                  _bound(fp, "lower"), _bound(fp, "upper"), w)
     theta = np.asarray(prob.start_vector(dict(at)), float)
     _missing(theta, prob.names)
     if r is None:
@@ -85,7 +91,13 @@ def linearisation_point(prob, method: str, at: Mapping[str, float], R=None,
     lengths = tuple(getattr(prob, "lengths", (len(prob.Z),)))
     return LinearisationPoint(tuple(prob.names), theta, np.asarray(prob.Z, float),
                               np.asarray(prob.weights, float) / np.asarray(r, float), lengths,
-                              prob.simulate_sens, "oem")
+                              prob.simulate_sens, "oem", (), _bound(prob, "lower"), _bound(prob, "upper"),
+                              1.0 / np.asarray(r, float))
+
+
+def _bound(prob, which: str):
+    b = getattr(prob, which, None)
+    return None if b is None else np.asarray(b, float).copy()
 
 
 def information_matrix(prob, method: str, at: Mapping[str, float], R=None, fem_options: Mapping | None = None):

@@ -28,6 +28,7 @@ estimate when a fixed parameter is wrong.  Pure functions of numbers and of a
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field, replace
 from typing import Mapping, Sequence
 
@@ -45,10 +46,12 @@ TOL = 1e-4
 @dataclass(frozen=True)
 class PriorFit:
     """The minimum of the prior-weighted cost (:func:`gauss_newton_with_priors`): ``theta``
-    (the problem's quantities ``names``), the posterior information ``A``, the data part
-    ``B`` of the covariance's middle term (colour-corrected when asked), the prior precisions
-    ``pinv`` (0 for quantities without a prior), iterations, convergence, the largest step of
-    each iteration in posterior standard deviations."""
+    (the problem's quantities ``names``), the curvature ``A`` of the cost there (the observed
+    Hessian, or the Gauss-Newton information ``M + P^-1``), the data part ``B`` of the
+    covariance's middle term (colour-corrected when asked), the prior precisions ``pinv`` (0
+    for quantities without a prior), ``held`` (quantities at a bound the cost pushes beyond:
+    held there, no variance), iterations, convergence, the largest step of each iteration in
+    posterior standard deviations, what ``A`` is."""
 
     names: tuple
     theta: np.ndarray
@@ -59,14 +62,31 @@ class PriorFit:
     converged: bool
     steps: tuple
     cost: float
+    held: np.ndarray = None
+    curvature: str = "gauss-newton"
+    #: the Gauss-Newton information of the data at ``theta`` (the white-noise middle term)
+    M: np.ndarray = None
 
     def covariances(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(data part, prior part)`` of the posterior covariance (module doc)."""
-        Ai = np.linalg.inv(self.A)
-        Ai = 0.5 * (Ai + Ai.T)
+        """``(data part, prior part)`` of the posterior covariance (module doc); quantities
+        held at a bound have zero rows and columns."""
+        n = len(self.theta)
+        keep = np.ones(n, bool) if self.held is None else ~np.asarray(self.held, bool)
+        Ai = np.zeros((n, n))
+        sub = np.linalg.inv(self.A[np.ix_(keep, keep)])
+        Ai[np.ix_(keep, keep)] = 0.5 * (sub + sub.T)
         data = Ai @ self.B @ Ai
         prior = (Ai * self.pinv[None, :]) @ Ai
         return 0.5 * (data + data.T), 0.5 * (prior + prior.T)
+
+    def inverse(self) -> np.ndarray:
+        """``A^-1`` (held quantities: zero rows and columns)."""
+        n = len(self.theta)
+        keep = np.ones(n, bool) if self.held is None else ~np.asarray(self.held, bool)
+        Ai = np.zeros((n, n))
+        sub = np.linalg.inv(self.A[np.ix_(keep, keep)])
+        Ai[np.ix_(keep, keep)] = 0.5 * (sub + sub.T)
+        return Ai
 
 
 def _cost(E, w, theta, prior_index, prior_mean, prior_sd) -> float:
@@ -76,72 +96,142 @@ def _cost(E, w, theta, prior_index, prior_mean, prior_sd) -> float:
     return 0.5 * float(np.sum(E * E * w[None, :])) + 0.5 * float(d @ d)
 
 
+def _evaluate(point, theta):
+    """``point.information(theta)`` or None when the model cannot be run there (no stabilising
+    filter gain, non-finite outputs)."""
+    from ffad_opt.errors import IdentificationError
+
+    try:
+        with np.errstate(all="ignore"):
+            out = point.information(theta)
+    except IdentificationError:
+        return None
+    return out if np.all(np.isfinite(out[0])) and np.all(np.isfinite(out[1])) else None
+
+
+def _singular():
+    from ffad_opt.errors import IdentificationError
+
+    return IdentificationError("update of the considered parameters: the joint information matrix is singular (a "
+                               "free quantity the data do not determine); --no-consider or --consider-mode fixed")
+
+
+def observed_hessian(point, theta, G, pinv, step, held, lower, upper) -> np.ndarray | None:
+    """The Hessian of the prior-weighted cost at ``theta`` by central differences of the exact
+    gradient ``G`` (``-dG/dtheta + diag(pinv)``; one-sided next to a bound; steps ``step``, a
+    tenth of a posterior sd), symmetrised; None when a perturbed point cannot be run."""
+    n = len(theta)
+    H = np.zeros((n, n))
+    for j in range(n):
+        if held[j]:
+            H[j, j] = 1.0
+            continue
+        h = float(step[j])
+        up, dn = theta.copy(), theta.copy()
+        up[j] = min(theta[j] + h, upper[j])
+        dn[j] = max(theta[j] - h, lower[j])
+        if up[j] - dn[j] <= 0:
+            return None
+        a, b = _evaluate(point, up), _evaluate(point, dn)
+        if a is None or b is None:
+            return None
+        H[:, j] = -(a[1] - b[1]) / (up[j] - dn[j])
+    H = 0.5 * (H + H.T) + np.diag(pinv)
+    return H
+
+
 def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequence[float],
                              prior_mean: Sequence[float] | None = None, max_iter: int = MAX_ITER,
-                             tol: float = TOL, colour_corrected: bool = True) -> PriorFit:
+                             tol: float = TOL, colour_corrected: bool = True,
+                             curvature: str = "observed") -> PriorFit:
     """Minimise the prior-weighted cost of ``point`` (a
-    :class:`~.information.LinearisationPoint`) over all its quantities, the ones at
-    ``prior_index`` with independent normal priors ``N(prior_mean, prior_sd^2)`` (mean: their
-    values at the point).  Gauss-Newton from the point, each step halved up to 8 times until
-    the cost falls; ``colour_corrected``: ``B`` is the Bartlett-windowed sandwich information
-    of the final residuals (else ``M``)."""
+    :class:`~.information.LinearisationPoint`) over all its quantities within their bounds,
+    the ones at ``prior_index`` with independent normal priors ``N(prior_mean, prior_sd^2)``
+    (mean: their values at the point).  Gauss-Newton from the point with the engine's
+    active-set step (a quantity at a bound the step pushes beyond is held there,
+    :func:`~.engine._step`), each step halved up to 8 times until the cost falls (a point the
+    model cannot be run at counts as a rise).  At the minimum: ``curvature="observed"`` the
+    Hessian by central differences of the exact gradient (the Gauss-Newton information leaves
+    out the residual curvature, a few per cent on a 60 s record; falls back to it when a
+    perturbed point cannot be run), else ``M + P^-1``; ``colour_corrected``: ``B`` the
+    Bartlett-windowed sandwich information of the final residuals (else ``M``).  Raises an
+    :class:`~ffad_opt.errors.IdentificationError` when the model cannot be run at the start or
+    the information is singular; a cost no step lowers ends the iteration unconverged."""
     from .diagnostics import sandwich_covariance
+    from .engine import _step
 
     idx = np.asarray(prior_index, int)
     sd = np.asarray(prior_sd, float)
-    theta = np.array(point.theta, float)
+    n = len(point.theta)
+    lower = np.full(n, -np.inf) if point.lower is None else np.asarray(point.lower, float)
+    upper = np.full(n, np.inf) if point.upper is None else np.asarray(point.upper, float)
+    theta = np.clip(np.array(point.theta, float), lower, upper)
     mean = theta[idx].copy() if prior_mean is None else np.asarray(prior_mean, float)
-    n = len(theta)
     pinv = np.zeros(n)
     pinv[idx] = 1.0 / sd ** 2
-    positive = np.array([i for i, nm in enumerate(point.names) if nm in set(point.variance_names)], int)
-    M, G, E, dY = point.information(theta)
-    J = _cost(E, point.w, theta, idx, mean, sd)
+    ev = _evaluate(point, theta)
+    J = np.inf if ev is None else _cost(ev[2], point.w, theta, idx, mean, sd)
     if not np.isfinite(J):
         from ffad_opt.errors import IdentificationError
 
         raise IdentificationError("update of the considered parameters: the model cannot be simulated at the "
                                   "estimate (non-finite outputs); --no-consider or --consider-mode fixed")
+    M, G, E, dY = ev
     steps, converged, it = [], False, 0
+
+    def gradient(th, G):
+        g = G.copy()
+        g[idx] -= (th[idx] - mean) / sd ** 2
+        return g
+
+    post_sd = np.ones(n)
     for it in range(1, max_iter + 1):
         A = M + np.diag(pinv)
-        g = G.copy()
-        g[idx] -= (theta[idx] - mean) / sd ** 2
         try:
-            d = np.linalg.solve(A, g)
+            d = _step(A, gradient(theta, G), 0.0, theta, lower, upper)
             post_sd = np.sqrt(np.clip(np.diag(np.linalg.inv(A)), 1e-300, None))
         except np.linalg.LinAlgError:
-            from ffad_opt.errors import IdentificationError
-
-            raise IdentificationError("update of the considered parameters: the joint information matrix is "
-                                      "singular (a free quantity the data do not determine); --no-consider or "
-                                      "--consider-mode fixed") from None
+            raise _singular() from None
         big = float(np.max(np.abs(d) / post_sd))
         steps.append(big)
+        if big < tol:
+            converged = True
+            break
         lam, accepted = 1.0, False
         for _ in range(9):
-            trial = theta + lam * d
-            if positive.size and np.any(trial[positive] <= 0):   # a process-noise variance must stay positive
-                lam *= 0.5
-                continue
-            Mt, Gt, Et, dYt = point.information(trial)
-            Jt = _cost(Et, point.w, trial, idx, mean, sd)
+            trial = np.clip(theta + lam * d, lower, upper)
+            ev = _evaluate(point, trial)
+            Jt = np.inf if ev is None else _cost(ev[2], point.w, trial, idx, mean, sd)
             if Jt <= J + 1e-12 * abs(J):
-                theta, M, G, E, dY, J, accepted = trial, Mt, Gt, Et, dYt, Jt, True
+                theta, (M, G, E, dY), J, accepted = trial, ev, Jt, True
                 break
             lam *= 0.5
-        if big < tol or not accepted:
-            converged = big < tol or big * lam < tol
-            break
+        if not accepted:
+            break   # no step lowers the cost: unconverged (said by the caller)
+    g = gradient(theta, G)
+    held = ((theta <= lower) & (g < 0)) | ((theta >= upper) & (g > 0))
     A = M + np.diag(pinv)
+    kind = "gauss-newton"
+    if curvature == "observed":
+        H = observed_hessian(point, theta, G, pinv, 0.1 * post_sd, held, lower, upper)
+        if H is not None and np.all(np.linalg.eigvalsh(H[np.ix_(~held, ~held)]) > 0):
+            A, kind = H, "observed"
     B = M
+    fit = PriorFit(tuple(point.names), theta, A, B, pinv, it, converged, tuple(steps), J, held, kind, M)
+    try:
+        Ai = fit.inverse()
+    except np.linalg.LinAlgError:
+        raise _singular() from None
     if colour_corrected:
-        Ai = np.linalg.inv(A)
         sw = sandwich_covariance(dY, np.nan_to_num(E), 1.0 / point.w, Ai, point.lengths)
-        # sandwich_covariance returns Ai B Ai; recover B
-        B = A @ sw.covariance @ A
+        # sandwich_covariance returns Ai B Ai; recover B on the quantities not held
+        keep = ~held
+        B = np.zeros_like(M)
+        A_k = A[np.ix_(keep, keep)]
+        B[np.ix_(keep, keep)] = A_k @ sw.covariance[np.ix_(keep, keep)] @ A_k
         B = 0.5 * (B + B.T)
-    return PriorFit(tuple(point.names), theta, A, B, pinv, it, converged, tuple(steps), J)
+        fit = replace(fit, B=B)
+    return fit
 
 
 @dataclass(frozen=True)
@@ -167,6 +257,10 @@ class PriorUpdate:
     converged: bool
     steps: tuple
     sources: Mapping[str, str] = field(default_factory=dict)
+    #: what the update noticed (rounds not settled, quantities held at a bound ...)
+    notes: tuple = ()
+    #: the curvature its covariance is from: ``"observed"`` (Hessian) or ``"gauss-newton"``
+    curvature: str = "observed"
 
     @property
     def names(self) -> tuple:
@@ -179,9 +273,11 @@ class PriorUpdate:
 
     def as_dict(self) -> dict:
         nm = list(self.names)
+        nf = len(self.free)
         return {"method": "considered parameters updated by the data: Gauss-Newton on the estimates and the considered "
-                          "parameters with their priors as pseudo-measurements (maximum a posteriori), noise weights of "
-                          "the estimate held fixed",
+                          "parameters with their priors as pseudo-measurements (maximum a posteriori), the noise "
+                          "covariance re-estimated at the result; covariance from the cost's "
+                          + ("observed Hessian" if self.curvature == "observed" else "Gauss-Newton information"),
                 "names": nm, "prior_sd": dict(zip(self.considered, map(float, self.sd))),
                 "start": dict(zip(nm, map(float, self.start))), "values": dict(zip(nm, map(float, self.values))),
                 "covariance_corrected": np.asarray(self.covariance["corrected"]).tolist(),
@@ -190,29 +286,86 @@ class PriorUpdate:
                 "data_covariance_cramer_rao": np.asarray(self.data["cramer-rao"]).tolist(),
                 "prior_columns": np.asarray(self.prior_columns).tolist(),
                 "iterations": int(self.iterations), "converged": bool(self.converged),
+                "curvature": self.curvature, "notes": list(self.notes),
                 "steps_posterior_sd": [float(s) for s in self.steps],
-                "posterior_sd_over_prior_sd": {c: float(np.sqrt(self.covariance["cramer-rao"][len(self.free) + j,
-                                                                                          len(self.free) + j]) / s)
+                "posterior_sd_over_prior_sd": {c: float(np.sqrt(max(self.covariance["cramer-rao"][nf + j, nf + j], 0.0))
+                                                        / s)
                                                for j, (c, s) in enumerate(zip(self.considered, self.sd))}}
 
     @classmethod
-    def from_dict(cls, d: Mapping, priors: Mapping[str, float]) -> "PriorUpdate":
-        """The update recorded by :meth:`as_dict` (an ID file), its considered parameters'
-        priors checked against ``priors`` (the vehicle's) by the caller."""
-        names = list(d["names"])
-        cons = tuple(d["prior_sd"].keys())
-        free = tuple(n for n in names if n not in cons)
-        sd = np.array([float(d["prior_sd"][c]) for c in cons])
-        cov = {"corrected": np.asarray(d["covariance_corrected"], float),
-               "cramer-rao": np.asarray(d["covariance_cramer_rao"], float)}
-        data = {"corrected": np.asarray(d["data_covariance_corrected"], float),
-                "cramer-rao": np.asarray(d["data_covariance_cramer_rao"], float)}
-        pc = np.asarray(d["prior_columns"], float)
+    def from_dict(cls, d: Mapping, priors: Mapping[str, float] | None = None) -> "PriorUpdate":
+        """The update recorded by :meth:`as_dict` (an ID file).  Raises ``ValueError`` naming
+        what is wrong: names not strings, repeated, or not the free names followed by the
+        considered ones (``prior_sd``'s keys, in order); a value, prior or matrix entry that is
+        not a finite number; matrices of the wrong size; covariances that are not the sum of
+        their data and prior parts; ``iterations``/``converged`` of the wrong type.  (The
+        priors are compared with the vehicle's by the caller.)"""
+        def num(v, what):
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"{what} is not a finite number ({v!r})")
+            return float(v)
+
+        names = d.get("names")
+        if not isinstance(names, list) or not all(isinstance(n, str) for n in names):
+            raise ValueError("names must be a list of parameter names")
+        if len(set(names)) != len(names):
+            raise ValueError("names repeat a parameter")
+        psd = d.get("prior_sd")
+        if not isinstance(psd, dict) or not psd:
+            raise ValueError("prior_sd must map the considered parameters to their prior sd")
+        cons = tuple(psd)
+        nf = len(names) - len(cons)
+        if nf < 0 or tuple(names[nf:]) != cons:
+            raise ValueError("names must be the free parameters followed by the considered ones (prior_sd's keys, "
+                             "in order)")
+        free = tuple(names[:nf])
+        sd = np.array([num(psd[c], f"prior_sd[{c}]") for c in cons])
+        if np.any(sd <= 0):
+            raise ValueError("a prior sd is not positive")
+        for key in ("start", "values"):
+            if not isinstance(d.get(key), dict) or set(d[key]) != set(names):
+                raise ValueError(f"{key} must give every name a value")
+        start = np.array([num(d["start"][n], f"start[{n}]") for n in names])
+        values = np.array([num(d["values"][n], f"values[{n}]") for n in names])
+        n, m = len(names), len(cons)
+
+        def mat(key, shape):
+            a = d.get(key)
+            try:
+                A = np.asarray(a, float)
+            except (TypeError, ValueError):
+                raise ValueError(f"{key} is not a numeric matrix") from None
+            if A.shape != shape or not np.all(np.isfinite(A)):
+                raise ValueError(f"{key} is not a finite {shape[0]}x{shape[1]} matrix")
+            return A
+
+        cov = {"corrected": mat("covariance_corrected", (n, n)), "cramer-rao": mat("covariance_cramer_rao", (n, n))}
+        data = {"corrected": mat("data_covariance_corrected", (n, n)),
+                "cramer-rao": mat("data_covariance_cramer_rao", (n, n))}
+        pc = mat("prior_columns", (n, m))
         prior = (pc / sd[None, :] ** 2) @ pc.T
-        return cls(free, cons, sd, np.array([float(d["start"][n]) for n in names]),
-                   np.array([float(d["values"][n]) for n in names]), cov, data, 0.5 * (prior + prior.T), pc,
-                   int(d.get("iterations", 0)), bool(d.get("converged", True)),
-                   tuple(float(s) for s in d.get("steps_posterior_sd", ())))
+        prior = 0.5 * (prior + prior.T)
+        for k in cov:
+            scale = max(float(np.max(np.abs(cov[k]))), 1e-300)
+            if float(np.max(np.abs(cov[k] - data[k] - prior))) > 1e-6 * scale:
+                raise ValueError(f"covariance ({k}) is not the sum of its data and prior parts")
+        it = d.get("iterations", 0)
+        if isinstance(it, bool) or not isinstance(it, int) or it < 0:
+            raise ValueError("iterations must be a non-negative integer")
+        conv = d.get("converged", True)
+        if not isinstance(conv, bool):
+            raise ValueError("converged must be true or false")
+        steps = d.get("steps_posterior_sd", [])
+        if not isinstance(steps, list):
+            raise ValueError("steps_posterior_sd must be a list")
+        notes = d.get("notes", [])
+        if not isinstance(notes, list) or not all(isinstance(x, str) for x in notes):
+            raise ValueError("notes must be a list of strings")
+        curv = d.get("curvature", "gauss-newton")
+        if curv not in ("observed", "gauss-newton"):
+            raise ValueError("curvature must be observed or gauss-newton")
+        return cls(free, cons, sd, start, values, cov, data, prior, pc, it, conv,
+                   tuple(num(x, "a step") for x in steps), {}, tuple(notes), curv)
 
 
 R_ROUNDS = 4
@@ -257,18 +410,28 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
     from ffad_opt.errors import IdentificationError
 
     iterations, steps, fit = 0, (), None
+    notes: list = []
+    rounds_ok, change = True, np.inf
     for _ in range(R_ROUNDS):
         try:
             point = identify_ffad_logs(logs, vehicle, free=free + considered, simulators=simulators,
                                        information_at=at, information_R=R, information_point=True, **opts)
             names = list(point.names)
             ic = [names.index(c) for c in considered]
+            # the maximum a posteriori weighs the data by their noise (not by output weights)
+            point = replace(point, w=point.noise_w) if point.noise_w is not None else point
             new = gauss_newton_with_priors(point, ic, sd, prior_mean=mean)
         except IdentificationError:
             if fit is None:
                 raise
-            break   # the re-estimated noise covariance gives no filter at that point: keep the last round
+            notes.append("the re-estimated noise covariance gives no filter at the updated point: the update of "
+                         "the previous round is kept")
+            rounds_ok = False
+            break
         fit = new
+        if not fit.converged:
+            rounds_ok = False
+            break
         iterations, steps = iterations + fit.iterations, steps + fit.steps
         # the noise covariance at the updated point (the residual or innovation variances): the
         # answer then does not depend on the fit with the considered parameters at their means
@@ -279,17 +442,21 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
         R = r_new
         if change < R_TOL:
             break
-    fit = replace(fit, iterations=iterations, steps=steps)
+    if rounds_ok and change >= R_TOL:
+        notes.append(f"the noise covariance still changed by {100 * change:.2g} % in the last of {R_ROUNDS} rounds")
+        rounds_ok = False
+    fit = replace(fit, iterations=iterations, steps=steps, converged=bool(fit.converged and rounds_ok))
+    if fit.held is not None and np.any(fit.held):
+        notes.append("held at a bound: " + ", ".join(n for n, h in zip(names, fit.held) if h))
     vfree = tuple(f for f in free if f in vehicle.params)   # timing elements are not flutter parameters
     iv = [names.index(n) for n in vfree + considered]
-    Ai = np.linalg.inv(fit.A)
-    Ai = 0.5 * (Ai + Ai.T)
+    Ai = fit.inverse()
     data_c, prior = fit.covariances()
-    data_r, _ = replace(fit, B=fit.A - np.diag(fit.pinv)).covariances()   # white residuals: B = M
+    data_r, _ = replace(fit, B=fit.M).covariances()   # white residuals: B = M
     sub = np.ix_(iv, iv)
     cov = {"corrected": (data_c + prior)[sub], "cramer-rao": (data_r + prior)[sub]}
     start = np.array([float(at0[n]) for n in vfree + considered])
     return PriorUpdate(vfree, considered, sd, start, fit.theta[iv], cov,
                        {"corrected": data_c[sub], "cramer-rao": data_r[sub]}, prior[sub], Ai[np.ix_(iv, ic)],
                        fit.iterations, fit.converged, fit.steps,
-                       {c: dict(vehicle.prior_sources).get(c, "") for c in considered})
+                       {c: dict(vehicle.prior_sources).get(c, "") for c in considered}, tuple(notes), fit.curvature)
