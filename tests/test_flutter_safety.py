@@ -153,6 +153,8 @@ def test_unconverged_identification_refused_unless_accepted(tmp_path, ffad, caps
     assert "does not record whether the identification converged" in read_identified(bare, "ffad").warnings[0]
     code = main(["flutter-boundary", "--accept-unconverged"])
     assert code == 2 and "apply to --identified" in capsys.readouterr().err
+    code = main(["flutter-boundary", "--consider-mode", "fixed"])
+    assert code == 2 and "--consider-mode apply to --identified" in capsys.readouterr().err
 
 
 # ----------------------------------------------------------------------------- 3. Monte Carlo

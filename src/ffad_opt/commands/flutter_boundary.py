@@ -58,7 +58,7 @@ def add_arguments(parser) -> None:
     ident.add_argument("--no-consider", action="store_true",
                        help="intervals from the estimates' covariance only (default: they also include the vehicle "
                             "parameters with a prior that were not estimated; docs/flutter-prediction.md)")
-    ident.add_argument("--consider-mode", choices=("update", "fixed"), default="update",
+    ident.add_argument("--consider-mode", choices=("update", "fixed"), default=None,
                        help="with the ID file's prior_update (identify --consider): predict from the joint estimate "
                             "with the considered parameters updated by the data (update, default) or hold them "
                             "fixed with Schmidt's consider covariance (fixed)")
@@ -236,15 +236,16 @@ def run(args) -> int:
                                 accept_unconverged=args.accept_unconverged)
         # the vehicle identified: --vehicle checked against the ID file's record, its overrides applied
         id_vehicle, id_check = read_identified_vehicle(args.identified, base, args.vehicle)
-        if not args.no_consider and args.consider_mode == "update":
+        if not args.no_consider and (args.consider_mode or "update") == "update":
             from ffad_opt.flutter.uncertainty import updated_identified
 
             ident0 = ident
             ident, update = updated_identified(ident, id_vehicle)
     elif args.monte_carlo is not None or args.workers is not None or args.scheduler is not None:
         raise InputError("--monte-carlo / --workers / --scheduler need --identified ID.json")
-    elif args.accept_unconverged or args.accept_long_run or args.no_consider:
-        raise InputError("--accept-unconverged / --accept-long-run / --no-consider apply to --identified ID.json only")
+    elif args.accept_unconverged or args.accept_long_run or args.no_consider or args.consider_mode is not None:
+        raise InputError("--accept-unconverged / --accept-long-run / --no-consider / --consider-mode apply to "
+                         "--identified ID.json only")
     if args.identified is not None and args.monte_carlo is not None:
         from ffad_opt.flutter.uncertainty import check_draws
 
@@ -289,7 +290,7 @@ def run(args) -> int:
                 from ffad_opt.flutter.uncertainty import apply_consider
 
                 apply_consider(uncertain, solver, id_vehicle)
-                if args.consider_mode == "update" and uncertain.consider:
+                if (args.consider_mode or "update") == "update" and uncertain.consider:
                     uncertain.consider["note_mode"] = ("the ID file has no prior_update (identify --consider writes "
                                                        "it): the considered parameters are held fixed (Schmidt)")
         finally:
