@@ -65,7 +65,7 @@ def _flight_log(res):
     return FlightLog(res.log["time_s"], ch, metadata=dict(res.metadata))
 
 
-def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True, consider_mode: str = "update") -> dict:
+def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True, consider_mode: str = "auto") -> dict:
     from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_flutter, truth_vehicle
     from ffad_opt.envelope import predict_flutter
     from ffad_opt.identify.core.adequacy import ffad_adequacy
@@ -129,8 +129,9 @@ def main(argv=None) -> int:
     ap.add_argument("--first-seed", type=int, default=1)
     ap.add_argument("--cases", default=",".join(CASES))
     ap.add_argument("--json", default=None, metavar="OUT.json")
-    ap.add_argument("--consider-mode", choices=("update", "fixed"), default="update",
-                    help="the considered parameters updated by the data (default, the tool's) or held fixed")
+    ap.add_argument("--consider-mode", choices=("auto", "update", "fixed"), default="auto",
+                    help="the considered parameters updated by the data, held fixed, or the tool's default (auto: "
+                         "fixed for these filter-error campaigns)")
     args = ap.parse_args(argv)
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
     bad = [c for c in cases if c not in CASES]

@@ -170,7 +170,7 @@ class EnvelopeResult:
     structure: object = None
     #: ``--modal-estimates`` / ``--classical-from``: what the classical extrapolations use (None: not asked)
     classical_from: str | None = None
-    #: how the considered parameters enter (:data:`CONSIDER_MODES`): updated by the data or held fixed
+    #: how the considered parameters entered (``"update"`` or ``"fixed"``, :data:`CONSIDER_MODES` resolved)
     consider_mode: str = "update"
 
     def as_dict(self) -> dict:
@@ -447,7 +447,7 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
              identify_options: dict | None = None, truth=None, accept_unconverged: bool = False,
              stated_noise: dict | None = None, consider: bool = True, auto_structure: bool = False,
              modal_estimates: bool = False, classical_from: str = "model",
-             consider_mode: str = "update") -> EnvelopeResult:
+             consider_mode: str = "auto") -> EnvelopeResult:
     """Predictions from the first k of ``logs`` (paths or FlightLogs, flight order), k = 1..n.
 
     ``free``: vehicle parameters estimated (any Table 5 coefficient, modal frequency or
@@ -509,6 +509,7 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     if not free:
         raise InputError("no free parameters (--free)")
     considered = considered_names(vehicle, free) if consider else ()
+    consider_mode = resolve_consider_mode(consider_mode, opts.get("method"))
     n = len(logs)
     total = 2 * n - 1
     done = 0
@@ -658,19 +659,34 @@ def _update_record(update) -> dict | None:
             "curvature": update.curvature, "notes": list(update.notes)}
 
 
-CONSIDER_MODES = ("update", "fixed")
+CONSIDER_MODES = ("auto", "update", "fixed")
 """How the considered parameters (a prior in the vehicle file, not free) enter a prediction:
-``"update"`` (the default) estimates them with the free ones, their priors as
-pseudo-measurements (:mod:`ffad_opt.identify.core.prior_update`); ``"fixed"`` holds them at the
-vehicle values and adds Schmidt's consider covariance (:mod:`ffad_opt.identify.core.consider`)."""
+``"update"`` estimates them with the free ones, their priors as pseudo-measurements
+(:mod:`ffad_opt.identify.core.prior_update`); ``"fixed"`` holds them at the vehicle values and
+adds Schmidt's consider covariance (:mod:`ffad_opt.identify.core.consider`); ``"auto"`` (the
+default, :func:`resolve_consider_mode`) updates them for output error and holds them for
+filter error."""
 
 
-def considered_effect(ident, logs, vehicle, free, considered, identify_options, simulators, mode: str = "update"):
+def resolve_consider_mode(mode: str, method: str | None) -> str:
+    """``"update"`` or ``"fixed"`` for ``mode`` (:data:`CONSIDER_MODES`) and the
+    identification ``method``: ``"auto"`` updates for output error and holds the considered
+    parameters fixed for filter error, whose second-mode damping estimate is biased low on the
+    turbulent campaigns (-1.9 standard errors at 50 Hz with the accelerometers, docs/
+    flutter-prediction.md): the update would carry that bias into the flutter speed, the consider
+    covariance does not."""
+    if mode == "auto":
+        return "update" if (method or "oem") == "oem" else "fixed"
+    return mode
+
+
+def considered_effect(ident, logs, vehicle, free, considered, identify_options, simulators, mode: str = "auto"):
     """The considered parameters' part of a prediction from the identification ``ident`` of
     ``logs`` (:data:`CONSIDER_MODES`): a
     :class:`~ffad_opt.identify.core.prior_update.PriorUpdate` or a
     :class:`~ffad_opt.identify.core.consider.ConsiderSensitivity` (what
     :func:`predict_flutter` takes as ``consider``); None without considered parameters."""
+    mode = resolve_consider_mode(mode, dict(identify_options or {}).get("method"))
     if mode == "update":
         from ffad_opt.identify.core.prior_update import update_considered
 

@@ -37,10 +37,11 @@ def add_arguments(p) -> None:
     p.add_argument("--no-consider", action="store_true",
                    help="intervals from the estimates' covariance only (default: they also include the vehicle "
                         "parameters with a prior in the vehicle file that are not free)")
-    p.add_argument("--consider-mode", choices=("update", "fixed"), default="update",
+    p.add_argument("--consider-mode", choices=("auto", "update", "fixed"), default="auto",
                    help="how the parameters with a prior enter: estimated with the free ones, the prior as a "
-                        "pseudo-measurement (update, default), or held at the vehicle values with Schmidt's consider "
-                        "covariance (fixed); docs/flutter-prediction.md")
+                        "pseudo-measurement (update), or held at the vehicle values with Schmidt's consider "
+                        "covariance (fixed); auto (default): update with output error, fixed with filter error; "
+                        "docs/flutter-prediction.md")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument("--plot", metavar="DIR", default=None,
                    help="write the prediction-against-number-of-logs plot (PNG and SVG) into DIR")

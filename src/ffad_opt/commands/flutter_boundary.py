@@ -58,10 +58,11 @@ def add_arguments(parser) -> None:
     ident.add_argument("--no-consider", action="store_true",
                        help="intervals from the estimates' covariance only (default: they also include the vehicle "
                             "parameters with a prior that were not estimated; docs/flutter-prediction.md)")
-    ident.add_argument("--consider-mode", choices=("update", "fixed"), default=None,
+    ident.add_argument("--consider-mode", choices=("auto", "update", "fixed"), default=None,
                        help="with the ID file's prior_update (identify --consider): predict from the joint estimate "
-                            "with the considered parameters updated by the data (update, default) or hold them "
-                            "fixed with Schmidt's consider covariance (fixed)")
+                            "with the considered parameters updated by the data (update) or hold them fixed with "
+                            "Schmidt's consider covariance (fixed); auto (default): update for an output-error file, "
+                            "fixed for filter error")
     ident.add_argument("--accept-long-run", action="store_true",
                        help="run a Monte Carlo estimated above 1 h or 2 GB (refused otherwise)")
     ident.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo draws (default: 0)")
@@ -226,6 +227,7 @@ def run(args) -> int:
                 writes.check(plot_dir / f"{stem}.{ext}", "--plot", make_dirs=True)
 
     ident = id_vehicle = id_check = update = ident0 = None
+    mode = "fixed"
     if args.identified is not None:
         from ffad_opt.flutter.uncertainty import read_identified
         from ffad_opt.vehicle import load_vehicle
@@ -236,7 +238,10 @@ def run(args) -> int:
                                 accept_unconverged=args.accept_unconverged)
         # the vehicle identified: --vehicle checked against the ID file's record, its overrides applied
         id_vehicle, id_check = read_identified_vehicle(args.identified, base, args.vehicle)
-        if not args.no_consider and (args.consider_mode or "update") == "update":
+        from ffad_opt.envelope import resolve_consider_mode
+
+        mode = resolve_consider_mode(args.consider_mode or "auto", ident.method)
+        if not args.no_consider and mode == "update":
             from ffad_opt.flutter.uncertainty import updated_identified
 
             ident0 = ident
@@ -290,7 +295,7 @@ def run(args) -> int:
                 from ffad_opt.flutter.uncertainty import apply_consider
 
                 apply_consider(uncertain, solver, id_vehicle)
-                if (args.consider_mode or "update") == "update" and uncertain.consider:
+                if mode == "update" and uncertain.consider:
                     uncertain.consider["note_mode"] = ("the ID file has no prior_update (identify --consider writes "
                                                        "it): the considered parameters are held fixed (Schmidt)")
         finally:

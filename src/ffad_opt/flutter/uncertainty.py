@@ -81,6 +81,8 @@ class IdentifiedParameters:
     #: the identify JSON's ``prior_update`` block (the joint estimate with the considered
     #: parameters updated by the data, ``identify --consider``); None: not recorded
     prior_update: dict | None = None
+    #: the identification method of the file (``"oem"``, ``"fem"`` ...; None: not recorded)
+    method: str | None = None
 
     def adequacy_dict(self) -> dict:
         """The verdict as every point carries it: the file's, or ``adequate: null`` with a note."""
@@ -251,7 +253,8 @@ def read_identified(path, vehicle_name: str, kind: str = "corrected",
         raise InputError(f"{where}: 'prior_update' must be an object {{names, prior_sd, values, covariance_...}} "
                          "(written by identify --consider)")
     return replace(ident, warnings=ident.warnings + warns, adequacy=_read_adequacy(doc.get("adequacy"), where),
-                   consider=cons, prior_update=pu)
+                   consider=cons, prior_update=pu,
+                   method=doc.get("method") if isinstance(doc.get("method"), str) else None)
 
 
 def updated_identified(ident: IdentifiedParameters, vehicle):
