@@ -10,7 +10,7 @@ from typing import Callable, Mapping
 
 import numpy as np
 
-__all__ = ["LinearisationPoint", "linearisation_point", "information_matrix"]
+__all__ = ["LinearisationPoint", "linearisation_point", "information_matrix", "concentration_term"]
 
 
 @dataclass(frozen=True)
@@ -38,6 +38,8 @@ class LinearisationPoint:
     upper: np.ndarray | None = None
     #: the noise weights alone, ``1 / r`` (``w`` includes the problem's output weights)
     noise_w: np.ndarray | None = None
+    #: the output weights of the cost ``sum_i weight_i ln r_i`` (None: all 1)
+    output_weights: np.ndarray | None = None
 
     def information(self, theta=None):
         """``(M, G, E, dY)`` at ``theta`` (default: the point): ``M = sum S' W S``, the
@@ -50,6 +52,22 @@ class LinearisationPoint:
         E = self.Z - Y
         M, G = normal_equations(dY, np.nan_to_num(E), self.w)
         return M, G, E, dY
+
+
+def concentration_term(E, dY, w) -> np.ndarray:
+    """The part of the Hessian of the *concentrated* cost ``(N/2) sum_i w_i ln r_i(theta)``
+    (``r_i = mean_k e_ik^2``: the noise variances estimated with the parameters, as output error
+    and the filter-error relaxation do) that the Hessian at fixed noise weights lacks:
+    ``-(2/N) sum_i w_i a_i a_i' / r_i^2`` with ``a_i = sum_k e_ik S_ik`` (``E`` residuals,
+    ``dY`` sensitivities, ``w`` the output weights; non-finite residuals count as 0).  Zero
+    where every output's own gradient vanishes; not where only their sum does."""
+    E = np.nan_to_num(np.asarray(E, float))
+    dY = np.asarray(dY, float)
+    n = len(E)
+    r = np.einsum("ki,ki->i", E, E) / n
+    a = np.einsum("ki,kij->ij", E, dY)                       # (outputs, quantities)
+    coef = np.asarray(w, float) / np.where(r > 0, r, np.inf) ** 2
+    return -(2.0 / n) * (a.T * coef[None, :]) @ a
 
 
 def linearisation_point(prob, method: str, at: Mapping[str, float], R=None,
@@ -92,7 +110,7 @@ def linearisation_point(prob, method: str, at: Mapping[str, float], R=None,
     return LinearisationPoint(tuple(prob.names), theta, np.asarray(prob.Z, float),
                               np.asarray(prob.weights, float) / np.asarray(r, float), lengths,
                               prob.simulate_sens, "oem", (), _bound(prob, "lower"), _bound(prob, "upper"),
-                              1.0 / np.asarray(r, float))
+                              1.0 / np.asarray(r, float), np.asarray(prob.weights, float).copy())
 
 
 def _bound(prob, which: str):

@@ -117,9 +117,13 @@ def _singular():
 
 
 def observed_hessian(point, theta, G, pinv, step, held, lower, upper) -> np.ndarray | None:
-    """The Hessian of the prior-weighted cost at ``theta`` by central differences of the exact
-    gradient ``G`` (``-dG/dtheta + diag(pinv)``; one-sided next to a bound; steps ``step``, a
-    tenth of a posterior sd), symmetrised; None when a perturbed point cannot be run."""
+    """The Hessian of the prior-weighted concentrated cost at ``theta``: central differences of
+    the exact gradient ``G`` (``-dG/dtheta``; one-sided next to a bound; steps ``step``, a
+    tenth of a posterior sd), symmetrised, plus the noise variances' outer-product term
+    (:func:`~.information.concentration_term`; the update weighs the data by their noise alone)
+    and ``diag(pinv)``; None when a perturbed point cannot be run."""
+    from .information import concentration_term
+
     n = len(theta)
     H = np.zeros((n, n))
     for j in range(n):
@@ -136,7 +140,14 @@ def observed_hessian(point, theta, G, pinv, step, held, lower, upper) -> np.ndar
         if a is None or b is None:
             return None
         H[:, j] = -(a[1] - b[1]) / (up[j] - dn[j])
-    H = 0.5 * (H + H.T) + np.diag(pinv)
+    # the noise variances are re-estimated at the result (the rounds of update_considered): the
+    # cost is the concentrated one, whose Hessian has the outer-product term too
+    _, _, E, dY = point.information(theta)
+    C = concentration_term(E, dY, np.ones(E.shape[1]))
+    keep = ~np.asarray(held, bool)
+    C[~keep, :] = 0.0
+    C[:, ~keep] = 0.0
+    H = 0.5 * (H + H.T) + C + np.diag(pinv)
     return H
 
 
