@@ -116,12 +116,13 @@ def _singular():
                                "free quantity the data do not determine); --no-consider or --consider-mode fixed")
 
 
-def observed_hessian(point, theta, G, pinv, step, held, lower, upper) -> np.ndarray | None:
+def observed_hessian(point, theta, G, pinv, step, held, lower, upper, concentrated: bool = False) -> np.ndarray | None:
     """The Hessian of the prior-weighted concentrated cost at ``theta``: central differences of
     the exact gradient ``G`` (``-dG/dtheta``; one-sided next to a bound; steps ``step``, a
-    tenth of a posterior sd), symmetrised, plus the noise variances' outer-product term
-    (:func:`~.information.concentration_term`; the update weighs the data by their noise alone)
-    and ``diag(pinv)``; None when a perturbed point cannot be run."""
+    tenth of a posterior sd), symmetrised, plus (``concentrated``: the noise variances estimated
+    with the parameters) the outer-product term (:func:`~.information.concentration_term`; the
+    update weighs the data by their noise alone) and ``diag(pinv)``; None when a perturbed point
+    cannot be run."""
     from .information import concentration_term
 
     n = len(theta)
@@ -143,7 +144,7 @@ def observed_hessian(point, theta, G, pinv, step, held, lower, upper) -> np.ndar
     # the noise variances are re-estimated at the result (the rounds of update_considered): the
     # cost is the concentrated one, whose Hessian has the outer-product term too
     _, _, E, dY = point.information(theta)
-    C = concentration_term(E, dY, np.ones(E.shape[1]))
+    C = concentration_term(E, dY, np.ones(E.shape[1])) if concentrated else np.zeros((n, n))
     keep = ~np.asarray(held, bool)
     C[~keep, :] = 0.0
     C[:, ~keep] = 0.0
@@ -154,7 +155,7 @@ def observed_hessian(point, theta, G, pinv, step, held, lower, upper) -> np.ndar
 def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequence[float],
                              prior_mean: Sequence[float] | None = None, max_iter: int = MAX_ITER,
                              tol: float = TOL, colour_corrected: bool = True,
-                             curvature: str = "observed") -> PriorFit:
+                             curvature: str = "observed", concentrated: bool = False) -> PriorFit:
     """Minimise the prior-weighted cost of ``point`` (a
     :class:`~.information.LinearisationPoint`) over all its quantities within their bounds,
     the ones at ``prior_index`` with independent normal priors ``N(prior_mean, prior_sd^2)``
@@ -164,7 +165,8 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
     model cannot be run at counts as a rise).  At the minimum: ``curvature="observed"`` the
     Hessian by central differences of the exact gradient (the Gauss-Newton information leaves
     out the residual curvature, a few per cent on a 60 s record; falls back to it when a
-    perturbed point cannot be run), else ``M + P^-1``; ``colour_corrected``: ``B`` the
+    perturbed point cannot be run; ``concentrated``: of the cost with the noise variances
+    estimated too), else ``M + P^-1``; ``colour_corrected``: ``B`` the
     Bartlett-windowed sandwich information of the final residuals (else ``M``).  Raises an
     :class:`~ffad_opt.errors.IdentificationError` when the model cannot be run at the start or
     the information is singular; a cost no step lowers ends the iteration unconverged."""
@@ -224,7 +226,7 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
     A = M + np.diag(pinv)
     kind = "gauss-newton"
     if curvature == "observed":
-        H = observed_hessian(point, theta, G, pinv, 0.1 * post_sd, held, lower, upper)
+        H = observed_hessian(point, theta, G, pinv, 0.1 * post_sd, held, lower, upper, concentrated)
         if H is not None and np.all(np.linalg.eigvalsh(H[np.ix_(~held, ~held)]) > 0):
             A, kind = H, "observed"
     B = M
@@ -431,7 +433,7 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
             ic = [names.index(c) for c in considered]
             # the maximum a posteriori weighs the data by their noise (not by output weights)
             point = replace(point, w=point.noise_w) if point.noise_w is not None else point
-            new = gauss_newton_with_priors(point, ic, sd, prior_mean=mean)
+            new = gauss_newton_with_priors(point, ic, sd, prior_mean=mean, concentrated=True)
         except IdentificationError:
             if fit is None:
                 raise
