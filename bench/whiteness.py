@@ -6,13 +6,14 @@ default vehicle with C_Q1_alpha +15 %, zeta1 -30 %, omega1 -5 %; 36, 40, 43 KTAS
 multisines on delta2..4, Dryden turbulence sigma_w 1 ft/s, sensor noise, structural
 accelerometers).  Each campaign is identified jointly from its three logs by the filter error
 (``identify_ffad_logs(..., method="fem")``, free C_Q1_alpha, zeta1, omega1, the default Dryden
-gust state); the innovations' Ljung-Box Q(20) of each output is compared with the chi-square
+gust state; ``--riccati continuous-discrete`` the book's first-order gain instead of the
+exactly sampled filter's, for comparison); the innovations' Ljung-Box Q(20) of each output is compared with the chi-square
 95 % point (31.4).  Per output: the fraction of campaigns passing, the median Q(20) and the
 median lag-1 autocorrelation.  Final line ``ljung_box_pass_fraction: X``: the fraction of all
 (campaign, output) pairs passing.
 
-Usage: python bench/whiteness.py [--seeds 10] [--first-seed 1] [--json OUT]
-About 10 s per campaign on the 2 shared cores once the filter library is compiled.
+Usage: python bench/whiteness.py [--seeds 10] [--first-seed 1] [--riccati FORM] [--json OUT]
+About 3-5 s per campaign on the 2 shared cores once the filter library is compiled.
 """
 from __future__ import annotations
 
@@ -38,7 +39,7 @@ def _flight_log(res):
     return FlightLog(res.log["time_s"], ch, metadata=dict(res.metadata))
 
 
-def run(seed: int, simulators: dict, spec=None) -> dict:
+def run(seed: int, simulators: dict, spec=None, riccati: str | None = None) -> dict:
     """One campaign: per output Q(20), lag-1 autocorrelation, pass/fail."""
     from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_vehicle
     from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
@@ -48,8 +49,7 @@ def run(seed: int, simulators: dict, spec=None) -> dict:
     base = load_vehicle(spec.base_vehicle)
     sims = simulate_campaign(spec, truth_vehicle(spec, base))
     logs = [_flight_log(r) for r in sims]
-    import os
-    mo = {"derivatives": os.environ["FFAD_FEM_DERIVATIVES"]} if os.environ.get("FFAD_FEM_DERIVATIVES") else None
+    mo = {"riccati": riccati} if riccati else None
     r = identify_ffad_logs(logs, base, free=FREE, method="fem", simulators=simulators, method_options=mo)
     d = r.result.diagnostics
     return {"seed": int(seed), "outputs": list(d.outputs), "q": [float(v) for v in d.ljung_box],
@@ -62,6 +62,8 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=10)
     ap.add_argument("--first-seed", type=int, default=1)
+    ap.add_argument("--riccati", choices=("continuous-discrete", "discrete"),
+                    help="the filter's steady-state gain (default: the FFAD logs' default, discrete)")
     ap.add_argument("--json", help="write the per-campaign results here")
     args = ap.parse_args(argv)
     if args.seeds < 1:
@@ -72,7 +74,7 @@ def main(argv=None) -> int:
     runs = []
     for s in range(args.first_seed, args.first_seed + args.seeds):
         t = time.perf_counter()
-        runs.append(run(s, simulators))
+        runs.append(run(s, simulators, riccati=args.riccati))
         r = runs[-1]
         print(f"seed {s}: Q(20) " + " ".join(f"{q:.0f}" for q in r["q"])
               + f"  passed {sum(r['passed'])}/{len(r['passed'])}  ({time.perf_counter() - t:.1f} s)", flush=True)

@@ -272,11 +272,13 @@ def test_simulate_with_turbulence_records_and_reproduces():
     assert "sigma_w 0.5 ft/s, L_w 1750 ft" in a.metadata["turbulence"]
     assert calm.provenance()["turbulence"] == {"enabled": False, "sigma_w_fps": 0.0}
     assert "turbulence" not in calm.metadata
-    # the gust in the simulation is the documented generator's output for that seed
-    nb = int(5.0 * 50)
-    w = turbulence.gust_samples(nb + a.n_samples, 0.02, 0.5, 1750.0, 60.0,
+    # the gust in the simulation is the documented generator's output for that seed, sampled at
+    # every RK4 step (10 per log sample at 50 Hz), the log's gust_fps every 10th of them
+    nb, m = int(5.0 * 50), sim.substeps
+    assert m == 10 and sim.step_s == pytest.approx(0.002, rel=1e-12)
+    w = turbulence.gust_samples((nb + a.n_samples - 1) * m + 1, sim.step_s, 0.5, 1750.0, 60.0,
                                 np.random.default_rng(np.random.SeedSequence(21, spawn_key=(1,))))
-    np.testing.assert_array_equal(a.gust_fps, w[nb:])
+    np.testing.assert_array_equal(a.gust_fps, w[nb * m::m])
     # outputs are the gust model's at the gust samples
     y = np.array(sim.model.g(a.x[100], np.append(a.u[100], a.gust_fps[100]), a.op.p)).ravel()
     assert y[OUTPUT_NAMES.index("nz")] == pytest.approx(a.log["nz_g"][100], rel=1e-14)

@@ -32,8 +32,12 @@ Turbulence
     ``turbulence_sigma_fps > 0`` adds a seeded Dryden vertical gust (:mod:`ffad_opt.turbulence`,
     ``sigma_w`` given, ``L_w`` of the trim altitude, the trim airspeed as the flight speed) that
     enters the aerodynamics as ``alpha_g = w_g / V`` (:func:`ffad_opt.eom.build_gust_functions`).
-    The gust is sampled exactly at the log samples and linearly interpolated between them, like
-    the inputs.  The aircraft first flies :data:`TURBULENCE_BURN_IN_S` through the gust from
+    The gust is the continuous process sampled exactly at every internal RK4 step (at most
+    ``MAX_STEP_S``, 2 ms: 10 per sample at 50 Hz) and linearly interpolated between the steps
+    (:meth:`ffad_opt.record_integrator.Simulator.run` ``fine``); the log's ``gust_fps`` is every
+    ``substeps``-th of them.  (Before issue 14 it was sampled at the log rate and interpolated
+    between log samples, which takes most of the gust's power near the log's Nyquist frequency
+    away: at 50 Hz, to 0.2 of the Dryden spectrum at 146 rad/s, the third elastic mode.)  The aircraft first flies :data:`TURBULENCE_BURN_IN_S` through the gust from
     trim with the trim inputs (not logged), so the log starts in turbulent flight rather than
     with a gust step hitting a trimmed aircraft.  Its generator is ``numpy.random.default_rng(numpy.random.SeedSequence(seed,
     spawn_key=(1,)))``, independent of the sensor-noise stream, so the same seed gives the same
@@ -395,19 +399,24 @@ def simulate(altitude_ft: float, airspeed_fps: float, maneuver: str, surfaces: S
 
         L_w = turbulence.length_scale_w_ft(op.altitude_ft)
         nb = int(round(TURBULENCE_BURN_IN_S * float(rate_hz)))
-        w_all = turbulence.gust_samples(nb + t.size, 1.0 / float(rate_hz), sigma_w, L_w, op.airspeed_fps,
-                                        np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,))))
+        m = simulator.substeps      # the gust at every RK4 step node (exact samples of the process)
+        w_fine = turbulence.gust_samples((nb + t.size - 1) * m + 1, simulator.step_s, sigma_w, L_w,
+                                         op.airspeed_fps,
+                                         np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1,))))
+        w_all = w_fine[::m]
         Xb, _ = simulator.run(x_start_of(op.x, np.append(op.u, 0.0)),
-                              np.column_stack([np.tile(op.u, (nb + 1, 1)), w_all[:nb + 1]]), p_sim)
-        x_start, w_g = Xb[-1], w_all[nb:]
+                              np.column_stack([np.tile(op.u, (nb + 1, 1)), w_all[:nb + 1]]), p_sim,
+                              fine=w_fine[:nb * m + 1])
+        x_start, w_g, w_fine = Xb[-1], w_all[nb:], w_fine[nb * m:]
         turb = {"enabled": True, "model": "Dryden vertical gust (MIL-HDBK-1797 / MIL-F-8785C)",
                 "sigma_w_fps": sigma_w, "L_w_ft": L_w, "length_model": "mil-hdbk-1797 (L_w = h to 1000 ft, 1750 ft above 2000 ft)",
                 "airspeed_fps": op.airspeed_fps, "seed": seed,
                 "rng": "numpy.random.default_rng(numpy.random.SeedSequence(seed, spawn_key=(1,)))",
                 "entry": "alpha_g = w_g / V in the aerodynamic coefficients (w_g positive up); "
-                         "sampled at the log rate, linearly interpolated between samples",
+                         "sampled exactly at every RK4 step, linearly interpolated between steps",
+                "step_s": simulator.step_s,
                 "burn_in_s": nb / float(rate_hz), "rms_fps": float(np.sqrt(np.mean(w_g**2)))}
-    X, Y = (simulator.run(x_start, np.column_stack([U, w_g]), p_sim, progress=progress) if gust
+    X, Y = (simulator.run(x_start, np.column_stack([U, w_g]), p_sim, progress=progress, fine=w_fine) if gust
             else simulator.run(x_start_of(op.x, op.u), U, p_sim, progress=progress))   # progress: ffad_opt.progress
     X_timing, X = X[:, NX:], X[:, :NX]
     _check_limits(t, X, Y, op, veh, lambda: _unstable_modes(model, op), turbulent=gust)

@@ -21,7 +21,7 @@ import numpy as np
 
 from ffad_opt.errors import InputError
 
-from .problem import (DERIVATIVES, NOISE_KIND, FilterGain, FilterProblem,  # noqa: F401
+from .problem import (DERIVATIVES, NOISE_KIND, RICCATI_FORMS, FilterGain, FilterProblem,  # noqa: F401
                              all_noise_names, noise_name)
 from .segments import segmented_filter_problem
 from .setup import default_noise, fem_setup, filter_problem_from
@@ -200,8 +200,9 @@ def noise_as_std(prob: FilterProblem, res):
 # the --method fem runner
 # --------------------------------------------------------------------------------------------
 #: settings of the ``[fem]`` table besides the process-noise entries ``F11 = {start, free}``
-#: (``jit``: compile the filter recursion; default as the output-error simulator is compiled)
-OPTION_KEYS = ("f_update_from", "constrain_kc", "derivatives", "fd_step", "jit")
+#: (``jit``: compile the filter recursion; default as the output-error simulator is compiled;
+#: ``riccati``: the steady-state gain's equation, :data:`~.problem.RICCATI_FORMS`)
+OPTION_KEYS = ("f_update_from", "constrain_kc", "derivatives", "fd_step", "jit", "riccati")
 
 
 def _parse_options(model: OutputErrorModel, options: Mapping):
@@ -227,10 +228,12 @@ def _parse_options(model: OutputErrorModel, options: Mapping):
            if (k == "f_update_from" and (isinstance(v, bool) or not isinstance(v, int)))
            or (k in ("constrain_kc", "jit") and not isinstance(v, bool))
            or (k == "derivatives" and v not in DERIVATIVES)
+           or (k == "riccati" and v not in RICCATI_FORMS)
            or (k == "fd_step" and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0))}
     if bad:
         raise InputError(f"[fem]: bad value(s) {bad}; f_update_from an integer, constrain_kc and jit true/false, "
-                         f"derivatives one of {', '.join(DERIVATIVES)}, fd_step a positive number")
+                         f"derivatives one of {', '.join(DERIVATIVES)}, fd_step a positive number, "
+                         f"riccati one of {', '.join(RICCATI_FORMS)}")
     return (noise or None), (noise_free if noise else None), settings
 
 

@@ -46,12 +46,17 @@ from .recursion import FilterRecord
 from .relaxation import Relaxation, RelaxationHooks
 from ...core.model import OutputErrorModel
 from ...core.oeproblem import names_error
+from .discrete_riccati import NoDiscreteGainError, discrete_gain, discrete_gain_derivatives
 from .riccati import gain_derivatives, steady_state_gain
 
-__all__ = ["NOISE_KIND", "DERIVATIVES", "noise_name", "all_noise_names", "FilterGain", "FilterProblem"]
+__all__ = ["NOISE_KIND", "DERIVATIVES", "RICCATI_FORMS", "noise_name", "all_noise_names", "FilterGain",
+           "FilterProblem"]
 
 NOISE_KIND = "noise"
 DERIVATIVES = ("exact", "forward", "central")
+#: the steady-state gain: ``"continuous-discrete"`` (the book's first-order equation,
+#: :mod:`.riccati`) or ``"discrete"`` (the exactly sampled filter, :mod:`.discrete_riccati`)
+RICCATI_FORMS = ("continuous-discrete", "discrete")
 
 
 def noise_name(i: int) -> str:
@@ -114,6 +119,8 @@ class FilterProblem(RelaxationHooks):
     #: ``split`` initial state (the guess); None: the initial state is ``split``'s
     x0_equilibrium: object = None
     eq_tol: float = 1e-8
+    #: the steady-state gain's equation (:data:`RICCATI_FORMS`)
+    riccati: str = "continuous-discrete"
     _state: dict = field(default_factory=dict, compare=False, repr=False)   # the host's caches
     #: the R relaxation and the diag(K C) <= 1 safeguard of this problem (its own state)
     relaxation: Relaxation = field(init=False, compare=False, repr=False)
@@ -228,7 +235,10 @@ class FilterProblem(RelaxationHooks):
         if got is None:
             p, q, x0 = self.split(theta)
             A, C, dA, dC = self._lin(p, x0)
-            g = steady_state_gain(A, C, np.diag(q), np.diag(r), self.dt)
+            if self.riccati == "discrete":
+                g = discrete_gain(A, C, np.diag(q), r, self.dt)
+            else:
+                g = steady_state_gain(A, C, np.diag(q), np.diag(r), self.dt)
             got = (A, C, dA, dC, g, np.einsum("ij,ji->i", g.K, C))
             if len(cache) >= 8:
                 cache.clear()
@@ -253,7 +263,10 @@ class FilterProblem(RelaxationHooks):
         dC_all[cols] = dC.T.reshape(len(cols), nx, ny).transpose(0, 2, 1)
         for j, i in enumerate(self.Q_idx):
             dQ[n_p + j, i, i] = 1.0
-        D = gain_derivatives(g, C, np.diag(r), self.dt, dA_all, dC_all, dQ)
+        if self.riccati == "discrete":
+            D = discrete_gain_derivatives(g, C, dA_all, dC_all, dQ, self.dt)
+        else:
+            D = gain_derivatives(g, C, np.diag(r), self.dt, dA_all, dC_all, dQ)
         gradKC = (np.einsum("mij,ji->im", D, C) + np.einsum("ij,mji->im", g.K, dC_all))
         return FilterGain(g.K, g.P, A, C, D, KC, gradKC)
 
@@ -285,7 +298,10 @@ class FilterProblem(RelaxationHooks):
         x0 = self.x0_used(p, x0)[0]
         if not np.all(np.isfinite(x0)):
             return np.full(self.Z.shape, np.nan)
-        g = self.gain(theta, derivatives=False)
+        try:
+            g = self.gain(theta, derivatives=False)
+        except NoDiscreteGainError:     # no sampled filter for this F and R: a failed run
+            return np.full(self.Z.shape, np.nan)
         return self.record.simulate(x0, self.U, self.Z, p, g.K)
 
     def simulate_sens(self, theta) -> tuple[np.ndarray, np.ndarray]:
@@ -309,11 +325,17 @@ class FilterProblem(RelaxationHooks):
             if jx is not None:   # x0 = x0eq(xg, p): dx0 = jx dxg + jp dp
                 S0 = jx @ S0
                 S0[:, :len(self.p_idx)] += jp[:, self.p_idx]
-            g = self.gain(theta)
+            try:
+                g = self.gain(theta)
+            except NoDiscreteGainError:  # no sampled filter for this F and R: a failed run
+                return np.full(self.Z.shape, np.nan), np.full(self.Z.shape + (self.n_theta,), np.nan)
             with np.errstate(all="ignore"):
                 Y, dY = self.record.sensitivities(x0, S0, self.U, self.Z, p, g.K, g.D)
         else:
-            Y, dY, g = self._finite_differences(theta)
+            try:
+                Y, dY, g = self._finite_differences(theta)
+            except NoDiscreteGainError:
+                return np.full(self.Z.shape, np.nan), np.full(self.Z.shape + (self.n_theta,), np.nan)
         self._state["sens"] = (key, Y, dY, g)
         return Y.copy(), dY.copy()
 

@@ -15,7 +15,7 @@ import numpy as np
 
 from ffad_opt.errors import IdentificationError, InputError
 
-from .problem import DERIVATIVES, NOISE_KIND, FilterProblem, all_noise_names, noise_name
+from .problem import DERIVATIVES, NOISE_KIND, RICCATI_FORMS, FilterProblem, all_noise_names, noise_name
 from .recursion import build_filter_record, linearization
 from ...core.model import OutputErrorModel
 from ...core.oeproblem import (bound_vectors, check_data_count, check_parameter_names, check_parameters_set,
@@ -47,6 +47,7 @@ def fem_setup(
     x0_equilibrium=None,
     eq_tol: float = 1e-8,
     record=None,
+    riccati: str = "continuous-discrete",
 ) -> FilterProblem:
     """Validate the data and names and build a :class:`FilterProblem`.
 
@@ -63,6 +64,8 @@ def fem_setup(
     n, dt, U, Z, outputs, out_idx = record_data(model, t, u, y_meas, outputs)
     if derivatives not in DERIVATIVES:
         raise InputError(f"unknown derivatives {derivatives!r}; valid: {', '.join(DERIVATIVES)}")
+    if riccati not in RICCATI_FORMS:
+        raise InputError(f"unknown riccati {riccati!r}; valid: {', '.join(RICCATI_FORMS)}")
     if int(f_update_from) < 1:
         raise InputError(f"f_update_from must be >= 1, got {f_update_from}")
     free = tuple(free)
@@ -105,7 +108,8 @@ def fem_setup(
     lin = linearization(model, list(p_idx), list(x_dirs), list(out_idx))
     return FilterProblem(model, record, lin, dt, U, Z, out_idx, outputs, names, kinds, p_base, p_idx,
                          Q_base, Q_idx, x0v, x0_idx, lower, upper, int(f_update_from), bool(constrain_kc),
-                         derivatives, float(fd_step), x0_equilibrium=x0_equilibrium, eq_tol=float(eq_tol))
+                         derivatives, float(fd_step), x0_equilibrium=x0_equilibrium, eq_tol=float(eq_tol),
+                         riccati=riccati)
 
 
 def default_noise(model: OutputErrorModel, outputs: Sequence[str], Z, dt: float) -> dict[str, float]:

@@ -53,6 +53,12 @@ JIT_AUTO_WORK = 15000
 #: the record length (one per model structure, cached on disk)
 FEM_JIT_WEIGHT = 6
 
+#: ``method="fem"`` on FFAD logs: the steady-state gain of the exactly sampled filter
+#: (:mod:`ffad_opt.identify.methods.filter_error.discrete_riccati`); the book's first-order
+#: continuous-discrete equation colours the innovations of az and the accelerometers (the third
+#: elastic mode has omega dt = 2.9 at 50 Hz).  ``method_options={"riccati": ...}`` overrides it.
+FEM_RICCATI = "discrete"
+
 #: initial state -> the output that measures it (its x0 is estimated only when that is fitted)
 _MEASURED_BY = {"V": "airspeed", "h": "altitude", "theta": "theta", "q": "q"}
 
@@ -377,6 +383,8 @@ def identify_ffad_logs(logs, vehicle, *, free: Sequence[str], outputs: Sequence[
     gust_state = (method == "fem") if gust_state is None else bool(gust_state)
     method_options = dict(method_options or {})
     gust_opt, scale_ft = method_options.pop("gust", None), method_options.pop("gust_scale_ft", None)
+    if method == "fem":   # the exactly sampled filter: the elastic modes are fast against the log rate
+        method_options.setdefault("riccati", FEM_RICCATI)
     gust = (gust or gust_opt or "dryden") if gust_state else None
     if gust_state:
         from .noise import check_gust
