@@ -34,10 +34,14 @@ def _logs(tmp_path, duration_s, speeds=(36.0, 43.0), seed=3, turbulence=1.0, sid
     return spec, paths
 
 
-@pytest.mark.parametrize("gust", ["dryden", "random-walk"])
-def test_segmented_fem_sensitivities_are_exact(tmp_path, ffad, gust):
+@pytest.mark.parametrize("gust,riccati", [("dryden", "discrete"), ("dryden", "continuous-discrete"),
+                                          ("random-walk", "continuous-discrete")])
+def test_segmented_fem_sensitivities_are_exact(tmp_path, ffad, gust, riccati):
     """Both gust forms; the Dryden one's time constant L_w(h)/V and noise gain sqrt(2V/L_w) move
-    with the airspeed and altitude states, and its x0_theta enters the equilibrium."""
+    with the airspeed and altitude states, and its x0_theta enters the equilibrium.  Both gain
+    equations: the exactly sampled filter's (the FFAD default; its gain derivatives through the
+    Van Loan exponential, the sampled Riccati equation and the measurement-noise fixed point)
+    and the book's continuous-discrete one."""
     from ffad_opt.identify.methods.filter_error.segments import segmented_filter_problem
 
     _, paths = _logs(tmp_path, 2.0)
@@ -45,7 +49,8 @@ def test_segmented_fem_sensitivities_are_exact(tmp_path, ffad, gust):
                                max_iter=1, jit="off", outputs=("airspeed", "alpha", "q", "az", "accel_wing_fwd"),
                                gust=gust)
     assert ident.gust == gust
-    prob = segmented_filter_problem(ident.problem, {"F12_12": 0.2})
+    prob = segmented_filter_problem(ident.problem, {"F12_12": 0.2}, riccati=riccati)
+    assert all(p.riccati == riccati for p in prob.parts)
     assert prob.names[:4] == FREE + ("F12_12",)
     gs = "w_gn" if gust == "dryden" else "w_g"
     assert [n for n in prob.names if n.startswith("x0_w_g")] == [f"x0_{gs}[c_36kt]", f"x0_{gs}[c_43kt]"]
@@ -149,3 +154,24 @@ def test_cli_fem_on_one_ffad_log_uses_the_gust_state(tmp_path, capsys):
     assert rc in (0, 3)
     assert out.startswith(f"Filter-error identification: FFAD (ffad) from {paths[0]}")
     assert "F12_12" in out and "x0_w_g" in out and " nan" not in out
+
+
+def test_sampled_gain_whitens_the_elastic_channels_of_a_campaign(tmp_path, ffad):
+    """Issue 14's whiteness on one seeded campaign (seed 6, three 20 s logs, 3003 samples):
+    with the exactly sampled filter (the default) every output's innovations pass Ljung-Box
+    Q(20) at 5 % (31.4; measured max 26) and every lag-1 autocorrelation is inside the 95 %
+    bound 1.96/sqrt(N) = 0.036 (measured max 0.026).  The book's first-order gain on the same
+    logs over-corrects the structural states: az and the forward centre-body accelerometer fail
+    (measured Q 41 and 58, r1 -0.066 and -0.088)."""
+    _, paths = _logs(tmp_path, 20.0, speeds=(36.0, 40.0, 43.0), seed=6)
+    logs = [read_log(p) for p in paths]
+    sims: dict = {}
+    d = identify_ffad_logs(logs, ffad.vehicle, free=FREE, method="fem", simulators=sims).result.diagnostics
+    assert d.n == 3003
+    assert np.all(d.ljung_box <= d.critical), dict(zip(d.outputs, d.ljung_box))
+    assert np.all(np.abs(d.acf[:, 0]) < d.bound), dict(zip(d.outputs, d.acf[:, 0]))
+    book = identify_ffad_logs(logs, ffad.vehicle, free=FREE, method="fem", simulators=sims,
+                              method_options={"riccati": "continuous-discrete"}).result.diagnostics
+    for o in ("az", "accel_cb_fwd"):
+        i = book.outputs.index(o)
+        assert book.ljung_box[i] > book.critical and book.acf[i, 0] < -0.05, (o, book.ljung_box[i], book.acf[i, 0])

@@ -308,3 +308,56 @@ def test_simulate_diverging_in_turbulence_names_the_turbulence(tmp_path):
     assert p.returncode == 2, p.stderr
     assert len(p.stderr.strip().splitlines()) == 1 and "reduce --turbulence" in p.stderr
     assert not out.exists()
+
+
+def test_the_gust_input_is_integrated_on_the_step_grid():
+    """The record integrator takes the gust at every RK4 step node and holds it linear between
+    the nodes: on x' = w_g, RK4 integrates a piecewise-linear input exactly, so the state is the
+    trapezoidal integral of the step-grid series (to rounding, 1e-12); without ``fine`` the
+    gust is linear between the log samples (the trapezoid of the sample series), as the
+    surface inputs are.  A step-grid series that disagrees with the logged samples is refused."""
+    x, u, p = ca.SX.sym("x"), ca.SX.sym("u", 2), ca.SX.sym("p")
+    f = ca.Function("f", [x, u, p], [u[1] + 0.0 * u[0]])
+    g = ca.Function("g", [x, u, p], [x])
+    sim = Simulator(GustModel(None, f, g), 50.0)
+    m, h = sim.substeps, sim.step_s
+    assert m == 10 and sim.fine_columns == 1
+    rng = np.random.default_rng(0)
+    n = 201
+    w = rng.standard_normal((n - 1) * m + 1)
+    U = np.column_stack([np.zeros(n), w[::m]])
+    X, _ = sim.run([0.0], U, [0.0], fine=w)
+    trap = np.concatenate([[0.0], np.cumsum(0.5 * (w[1:] + w[:-1]) * h)])[::m]
+    np.testing.assert_allclose(X[:, 0], trap, rtol=0, atol=1e-12)
+    X1, _ = sim.run([0.0], U, [0.0])
+    coarse = np.concatenate([[0.0], np.cumsum(0.5 * (w[::m][1:] + w[::m][:-1]) * (h * m))])
+    np.testing.assert_allclose(X1[:, 0], coarse, rtol=0, atol=1e-12)
+    assert np.max(np.abs(X1[:, 0] - X[:, 0])) > 1e-3    # the step-grid gust is flown, not interpolated
+    bad = w.copy()
+    bad[m] += 1.0
+    with pytest.raises(ValueError, match="differ from the sampled ones"):
+        sim.run([0.0], U, [0.0], fine=bad)
+
+
+def test_the_flown_gust_has_the_dryden_power_near_the_log_nyquist_frequency():
+    """The gust as the aircraft flies it (the generator's exact samples at the 2 ms RK4 steps,
+    linear between them, as ``simulate`` at 50 Hz) against the Dryden PSD over 100-157 rad/s
+    (the third elastic mode, 146 rad/s, to the 50 Hz Nyquist frequency): within 10 % (Welch, 2 s
+    segments over 400 s, about 1800 band-segment estimates: ~2.5 % standard error).  The former
+    simulator's gust, the log-rate (20 ms) samples linear between them, keeps about half of it
+    (measured 0.57 over the band, 0.48 at 140-152 rad/s): what the filter's continuous process
+    noise would assume there is not what was flown."""
+    from scipy.signal import welch
+
+    T, he, Lw, Va = 400.0, 0.0005, 1750.0, 67.5      # 40 kt at 3000 ft: the campaign's middle log
+    ratios = {}
+    for h in (0.002, 0.02):
+        n = int(round(T / h)) + 1
+        w = turbulence.gust_samples(n, h, 1.0, Lw, Va, np.random.default_rng(5))
+        te = np.arange(0.0, T, he)
+        f, P = welch(np.interp(te, np.arange(n) * h, w), fs=1.0 / he, nperseg=int(2.0 / he))
+        om = 2 * np.pi * f
+        band = (om > 100.0) & (om < 157.0)
+        ratios[h] = float(np.mean(P[band] / (2 * np.pi) / dryden_psd(om[band], 1.0, Lw, Va)))
+    assert abs(ratios[0.002] - 1.0) < 0.10, ratios
+    assert ratios[0.02] < 0.7, ratios

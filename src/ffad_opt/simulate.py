@@ -36,9 +36,10 @@ Turbulence
     ``MAX_STEP_S``, 2 ms: 10 per sample at 50 Hz) and linearly interpolated between the steps
     (:meth:`ffad_opt.record_integrator.Simulator.run` ``fine``); the log's ``gust_fps`` is every
     ``substeps``-th of them.  (Before issue 14 it was sampled at the log rate and interpolated
-    between log samples, which takes most of the gust's power near the log's Nyquist frequency
-    away: at 50 Hz, to 0.2 of the Dryden spectrum at 146 rad/s, the third elastic mode.)  The aircraft first flies :data:`TURBULENCE_BURN_IN_S` through the gust from
-    trim with the trim inputs (not logged), so the log starts in turbulent flight rather than
+    between log samples, which takes about half of the gust's power near the log's Nyquist
+    frequency away: at 50 Hz the flown gust had 0.48 of the Dryden power at 140-152 rad/s, the
+    third elastic mode; ``tests/test_turbulence.py``.)  The aircraft first flies
+    :data:`TURBULENCE_BURN_IN_S` through the gust from trim with the trim inputs (not logged), so the log starts in turbulent flight rather than
     with a gust step hitting a trimmed aircraft.  Its generator is ``numpy.random.default_rng(numpy.random.SeedSequence(seed,
     spawn_key=(1,)))``, independent of the sensor-noise stream, so the same seed gives the same
     noise with or without turbulence.  ``0`` (the default) runs the gust-free model: the log is

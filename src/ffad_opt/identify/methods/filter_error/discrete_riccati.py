@@ -47,9 +47,10 @@ __all__ = ["NoDiscreteGainError", "DiscreteGain", "van_loan", "discrete_gain", "
 
 _NEWTON_ITER = 30          # Newton steps on the measurement-noise variances (1)
 _NEWTON_TOL = 1e-11        # |rv + diag(C P C') - r| / r
-_HEWER_ITER = 30
-_HEWER_TOL = 1e-14
+_HEWER_ITER = 12
+_HEWER_TOL = 1e-12
 _EIG_COND_MAX = 1e8        # eigenvector condition number up to which Stein equations use them
+_FRECHET_COND_MAX = 1e6    # ... and the Frechet derivatives of the Van Loan exponential
 
 
 class NoDiscreteGainError(IdentificationError):
@@ -206,17 +207,16 @@ def discrete_gain_derivatives(g: DiscreteGain, C, dA, dC, dQ, dt: float) -> np.n
     # Frechet derivative of the Van Loan exponential along each direction (zero ones skipped)
     dPhi = np.zeros((m, n, n))
     dQd = np.zeros((m, n, n))
-    for j in range(m):
-        if not (np.any(dA[j]) or np.any(dQ[j])):
-            continue
-        dMb = np.zeros((2 * n, 2 * n))
-        dMb[:n, :n] = -dA[j]
-        dMb[:n, n:] = dQ[j]
-        dMb[n:, n:] = dA[j].T
-        dE = sla.expm_frechet(g.G * dt, dMb * dt, compute_expm=False)
-        dPhi[j] = dE[n:, n:].T
-        dq = dPhi[j] @ E[:n, n:] + Phi @ dE[:n, n:]
-        dQd[j] = 0.5 * (dq + dq.T)
+    live = [j for j in range(m) if np.any(dA[j]) or np.any(dQ[j])]
+    if live:
+        dG = np.zeros((len(live), 2 * n, 2 * n))
+        dG[:, :n, :n] = -dA[live]
+        dG[:, :n, n:] = dQ[live]
+        dG[:, n:, n:] = np.transpose(dA[live], (0, 2, 1))
+        dE = _frechet_expm(g.G * dt, dG * dt)
+        dPhi[live] = np.transpose(dE[:, n:, n:], (0, 2, 1))
+        dq = dPhi[live] @ E[:n, n:][None] + Phi[None] @ dE[:, :n, n:]
+        dQd[live] = 0.5 * (dq + np.transpose(dq, (0, 2, 1)))
     T = IKC[None] @ P[None] @ np.transpose(dC, (0, 2, 1)) @ K.T[None]       # (I-KC) P dC' K'
     rhs = (dPhi @ (M @ Phi.T)[None] + (Phi @ M)[None] @ np.transpose(dPhi, (0, 2, 1)) + dQd
            - Phi[None] @ (T + np.transpose(T, (0, 2, 1))) @ Phi.T[None])
@@ -231,3 +231,19 @@ def discrete_gain_derivatives(g: DiscreteGain, C, dA, dC, dQ, dt: float) -> np.n
     num = dP @ C.T[None] + P[None] @ np.transpose(dC, (0, 2, 1)) - K[None] @ dS
     return np.linalg.solve(g.S[None], np.transpose(num, (0, 2, 1))).transpose(0, 2, 1)
 
+
+
+def _frechet_expm(G, dG) -> np.ndarray:
+    """Frechet derivatives of ``expm`` at ``G`` along each ``dG[j]``: by the eigenvectors of
+    ``G`` (``V (W o (V^-1 dG V)) V^-1``, ``W_ij = (e^l_i - e^l_j) / (l_i - l_j)``, written
+    ``e^((l_i + l_j)/2) sinhc((l_i - l_j)/2)`` so that equal eigenvalues need no special case),
+    or, when they are ill-conditioned, :func:`scipy.linalg.expm_frechet` one by one."""
+    lam, V = np.linalg.eig(G)
+    if np.linalg.cond(V) < _FRECHET_COND_MAX:
+        Vi = np.linalg.inv(V)
+        z = 0.5 * (lam[:, None] - lam[None, :])
+        small = np.abs(z) < 1e-4
+        sinhc = np.where(small, 1.0 + z * z / 6.0, np.sinh(np.where(small, 1.0, z)) / np.where(small, 1.0, z))
+        W = np.exp(0.5 * (lam[:, None] + lam[None, :])) * sinhc
+        return (V[None] @ (W[None] * (Vi[None] @ dG @ V[None])) @ Vi[None]).real
+    return np.stack([sla.expm_frechet(G, d, compute_expm=False) for d in dG])
