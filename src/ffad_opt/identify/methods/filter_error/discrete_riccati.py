@@ -47,6 +47,7 @@ __all__ = ["NoDiscreteGainError", "DiscreteGain", "van_loan", "discrete_gain", "
 
 _NEWTON_ITER = 30          # Newton steps on the measurement-noise variances (1)
 _NEWTON_TOL = 1e-11        # |rv + diag(C P C') - r| / r
+_NEWTON_FLOOR = 1e-8       # ... accepted when it stops decreasing (rounding of P)
 _HEWER_ITER = 12
 _HEWER_TOL = 1e-12
 _EIG_COND_MAX = 1e8        # eigenvector condition number up to which Stein equations use them
@@ -168,14 +169,20 @@ def discrete_gain(A, C, Q, r, dt: float) -> DiscreteGain:
     r = np.diag(r).copy() if r.ndim == 2 else r.ravel()
     Phi, Qd, E, G = van_loan(A, Q, dt)
     rv, P = r.copy(), None
+    best = None
     for _ in range(_NEWTON_ITER):
         P, S, K, Acl, st = _dare(Phi, C, Qd, rv, P)
         PK = Phi @ K
         dP_drv = st.solve(np.einsum("ai,bi->iab", PK, PK))   # Phi K e_i e_i' K' Phi'
         h = np.diag(S) - r                              # rv + diag(C P C') - r
         J = np.eye(len(r)) + np.einsum("ja,iab,jb->ji", C, dP_drv, C)
-        if np.max(np.abs(h) / r) <= _NEWTON_TOL:
+        err = float(np.max(np.abs(h) / r))
+        if err <= _NEWTON_TOL:
             break
+        if best is not None and err <= _NEWTON_FLOOR and err > 0.5 * best[0]:
+            break     # at the rounding floor of P (a mode at the unit circle no noise drives)
+        if best is None or err < best[0]:
+            best = (err, rv, P, S, K, Acl, st, dP_drv, J)
         step = np.linalg.solve(J, h)
         t = 1.0
         while np.any(rv - t * step <= 0):
@@ -186,7 +193,9 @@ def discrete_gain(A, C, Q, r, dt: float) -> DiscreteGain:
                     "(no positive measurement noise): F too large for this R")
         rv = rv - t * step
     else:
-        raise NoDiscreteGainError("the measurement-noise variances of the sampled filter did not converge")
+        if best is None or best[0] > _NEWTON_FLOOR:
+            raise NoDiscreteGainError("the measurement-noise variances of the sampled filter did not converge")
+        _, rv, P, S, K, Acl, st, dP_drv, J = best
     if st.rho >= 1.0 + 1e-9:
         raise IdentificationError("the sampled filter is not stabilizing (Phi (I - K C) has an eigenvalue "
                                   "outside the unit circle)")
