@@ -90,6 +90,8 @@ def run_campaign(seed: int, spec_kw: dict, covariance: str, outputs=None, method
             other = p.get("speed_ktas_stderr_cramer_rao", p.get("speed_ktas_stderr_corrected"))
             if other:
                 row["z_other"] = (p["speed_ktas"] - t) / other
+            if p.get("speed_ktas_stderr_estimated"):   # the interval without the considered parameters
+                row["z_estimated"] = (p["speed_ktas"] - t) / p["speed_ktas_stderr_estimated"]
         for n in CLASSICAL:
             row[n] = s["classical"][n]["speed_ktas"]
         steps.append(row)
@@ -200,6 +202,10 @@ def main(argv=None) -> int:
             other = "Cramer-Rao" if args.covariance == "corrected" else "corrected"
             print(f"   with the {other} covariance instead: coverage {np.mean(np.abs(zo) < 1.959964):.3f}, "
                   f"rms z {np.sqrt(np.mean(zo * zo)):.2f}")
+        ze = np.array([r["z_estimated"] for r in rows if "z_estimated" in r])
+        if ze.size:
+            print(f"   estimated part only ({args.covariance}, no considered parameters): coverage "
+                  f"{np.mean(np.abs(ze) < 1.959964):.3f}, rms z {np.sqrt(np.mean(ze * ze)):.2f}")
         if k == n_logs - 1:
             cover_all = c / len(rows)
     print("classical predictions from all logs (error = prediction - truth, kt; '-' when no zero crossing):")

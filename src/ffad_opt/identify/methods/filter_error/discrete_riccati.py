@@ -19,7 +19,11 @@ ones for which the model's innovation variances are ``r``:
 
     rv + diag(C P(rv) C') = r                                           (1)
 
-solved by Newton (Jacobian ``I + [diag(C dP/drv_i C')]_i``) from ``rv = r``.  When ``r`` is
+solved by Newton (Jacobian ``I + [diag(C dP/drv_i C')]_i``) from ``rv = r`` to 1e-11 relative,
+or to the rounding floor of ``P`` (below 1e-8, when it stops decreasing: a mode at the unit
+circle that no noise drives, e.g. a calm log's ``F = 0``); each ``P`` by Hewer's iteration from
+the previous one (scipy's solver for the first), the Stein equations and the Frechet
+derivatives by eigenvectors (scipy's solvers when those are ill-conditioned).  When ``r`` is
 smaller than what the process noise alone explains (no positive ``rv`` solves (1)) there is no
 such filter: :class:`NoDiscreteGainError` (the problem then reports a non-finite run, so the
 line search steps back).
