@@ -51,8 +51,7 @@ def main(argv=None) -> int:
     if args.draws < 5 or not args.scale > 0:
         print("consider_mc: error: --draws must be at least 5 and --scale positive", file=sys.stderr)
         return 2
-    from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_vehicle
-    from ffad_opt.flightlog import FlightLog, parse_column
+    from ffad_opt.campaign import CampaignSpec, campaign_logs, truth_vehicle
     from ffad_opt.flutter.sensitivity import BoundarySensitivity, ResolveProblem, resolve_points
     from ffad_opt.envelope import predict_flutter, _boundary
     from ffad_opt.identify.core.consider import consider_sensitivity, considered_names
@@ -62,14 +61,7 @@ def main(argv=None) -> int:
 
     t0 = time.perf_counter()
     spec = CampaignSpec(seed=1)
-    logs = []
-    for r in simulate_campaign(spec, truth_vehicle(spec)):
-        ch = {}
-        for col, vals in r.log.items():
-            if col != "time_s":
-                name, _, f = parse_column(col)
-                ch[name] = np.asarray(vals) * f
-        logs.append(FlightLog(r.log["time_s"], ch, metadata=dict(r.metadata)))
+    logs = campaign_logs(spec, truth_vehicle(spec))
     base = load_vehicle("ffad")
     opts = {"method": "fem", "jit": "on"}
     sims: dict = {}
@@ -112,15 +104,7 @@ def main(argv=None) -> int:
     V, L = V[ok], L[ok]
     dev = V - np.mean(V)
 
-    def ratios(idx):
-        v, lin = V[idx], L[idx]
-        plain = np.var(v, ddof=1) / var_c
-        r = v - np.mean(v) - (lin - np.mean(lin))
-        cv = (var_c + np.var(r, ddof=1) + 2 * np.cov(lin, r)[0, 1]) / var_c
-        return plain, cv
-
-    plain, cv = ratios(np.arange(len(V)))
-    boot = np.array([ratios(rng.integers(0, len(V), len(V))) for _ in range(2000)])
+    plain, cv, boot = _variance_ratios(V, L, var_c, rng)
     print()
     print(f"campaign seed 1, {len(cons)} considered parameters, priors x {args.scale:g}; BFF {p['speed_ktas']:.3f} KTAS")
     print(f"first-order considered sd {np.sqrt(var_c):.4f} kt (estimated part sd "
@@ -133,6 +117,20 @@ def main(argv=None) -> int:
     print(f"elapsed_s: {time.perf_counter() - t0:.0f}")
     print(f"considered_variance_ratio: {cv:.3f}")
     return 0
+
+
+def _variance_ratios(V, L, var, rng):
+    """``(plain, control-variate, bootstrap draws)`` of the ratio of the sample variance of ``V``
+    to the stated ``var``; the control variate ``L`` (the linear prediction, variance ``var``
+    exactly): ``var(V) = var + var_s(V - L) + 2 cov_s(L, V - L)``; 2000 bootstrap resamples."""
+    def ratios(idx):
+        v, lin = V[idx], L[idx]
+        plain = np.var(v, ddof=1) / var
+        r = v - np.mean(v) - (lin - np.mean(lin))
+        return plain, (var + np.var(r, ddof=1) + 2 * np.cov(lin, r)[0, 1]) / var
+
+    plain, cv = ratios(np.arange(len(V)))
+    return plain, cv, np.array([ratios(rng.integers(0, len(V), len(V))) for _ in range(2000)])
 
 
 def _update_mc(args, spec, logs, base, opts, sims, ident, cons, t0) -> int:
@@ -174,15 +172,7 @@ def _update_mc(args, spec, logs, base, opts, sims, ident, cons, t0) -> int:
     ok = np.isfinite(V)
     V, L = V[ok], L[ok]
 
-    def ratios(idx):
-        v, lin = V[idx], L[idx]
-        plain = np.var(v, ddof=1) / var_p
-        r = v - np.mean(v) - (lin - np.mean(lin))
-        cv = (var_p + np.var(r, ddof=1) + 2 * np.cov(lin, r)[0, 1]) / var_p
-        return plain, cv
-
-    plain, cv = ratios(np.arange(len(V)))
-    boot = np.array([ratios(rng.integers(0, len(V), len(V))) for _ in range(2000)])
+    plain, cv, boot = _variance_ratios(V, L, var_p, rng)
     tot = p["variance"]["speed_ktas2"]
     print()
     print(f"campaign seed 1, {len(cons)} considered parameters updated by the data, priors x {args.scale:g}; "

@@ -66,21 +66,13 @@ def test_gauss_newton_with_priors_is_the_closed_form_posterior_of_a_linear_probl
 
 @pytest.fixture(scope="module")
 def wing_case():
-    from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_vehicle
-    from ffad_opt.flightlog import FlightLog, parse_column
+    from ffad_opt.campaign import CampaignSpec, campaign_logs, truth_vehicle
     from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
 
     spec = CampaignSpec(seed=3, speeds_kt=(36.0, 43.0), duration_s=10.0, turbulence_sigma_fps=0.0)
     truth = truth_vehicle(spec)
     truth = truth.with_params({c: 1.1 * truth.params[c] for c in WING1}, note="wing deflections 10 % larger")
-    logs = []
-    for r in simulate_campaign(spec, truth):
-        ch = {}
-        for col, vals in r.log.items():
-            if col != "time_s":
-                name, _, f = parse_column(col)
-                ch[name] = np.asarray(vals) * f
-        logs.append(FlightLog(r.log["time_s"], ch, metadata=dict(r.metadata)))
+    logs = campaign_logs(spec, truth)
     base = load_vehicle("ffad")
     sims: dict = {}
     res = identify_ffad_logs(logs, base, free=FREE, simulators=sims, tol=1e-9, max_iter=100)

@@ -21,10 +21,12 @@ import math
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 
+import numpy as np
+
 from ffad_opt.errors import InputError
 from ffad_opt.units import KT_TO_FPS
 
-__all__ = ["DEFAULT_FREE", "TRUTH_FACTORS", "CampaignSpec", "coverage_task", "log_seed", "log_stems", "predict_campaign",
+__all__ = ["DEFAULT_FREE", "TRUTH_FACTORS", "CampaignSpec", "campaign_logs", "coverage_task", "log_seed", "log_stems", "predict_campaign",
            "simulate_campaign", "truth_flutter", "truth_vehicle", "write_campaign"]
 
 TRUTH_FACTORS = {"C_Q1_alpha": 1.15, "zeta1": 0.70, "omega1": 0.95}
@@ -102,6 +104,22 @@ def simulate_campaign(spec: CampaignSpec, truth=None, simulator=None) -> list:
                        structural_sensors=spec.structural_sensors, turbulence_sigma_fps=spec.turbulence_sigma_fps,
                        simulator=simulator)
         out.append(res)
+    return out
+
+
+def campaign_logs(spec: CampaignSpec, truth=None) -> list:
+    """The logs of :func:`simulate_campaign` as :class:`~ffad_opt.flightlog.FlightLog` s in
+    model units (what reading the written CSV files gives), without writing them."""
+    from ffad_opt.flightlog import FlightLog, parse_column
+
+    out = []
+    for r in simulate_campaign(spec, truth):
+        ch = {}
+        for col, vals in r.log.items():
+            if col != "time_s":
+                name, _, factor = parse_column(col)
+                ch[name] = np.asarray(vals) * factor
+        out.append(FlightLog(r.log["time_s"], ch, metadata=dict(r.metadata)))
     return out
 
 

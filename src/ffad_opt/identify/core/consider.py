@@ -28,7 +28,7 @@ import numpy as np
 
 from .information import information_matrix  # noqa: F401 (re-exported: the consider module's own entry)
 
-__all__ = ["ConsiderSensitivity", "considered_names", "information_matrix", "consider_sensitivity"]
+__all__ = ["ConsiderSensitivity", "considered_names", "information_matrix", "joint_point", "consider_sensitivity"]
 
 
 @dataclass(frozen=True)
@@ -62,6 +62,17 @@ def considered_names(vehicle, free: Sequence[str]) -> tuple:
     return tuple(n for n in vehicle.parameter_names if n in pri and n not in free)
 
 
+def joint_point(ident, vehicle, considered: Sequence[str], identify_options: Mapping | None = None):
+    """``(at, options)``: the point of the joint problem (the estimates of ``ident`` and the
+    ``considered`` parameters at their ``vehicle`` values, every quantity by name) and the
+    identification options without the iteration controls (what the information at a point
+    takes)."""
+    res = ident.result
+    at = {**dict(zip(res.names, map(float, res.values))), **{c: float(vehicle.params[c]) for c in considered}}
+    opts = {k: v for k, v in dict(identify_options or {}).items() if k not in ("max_iter", "tol", "optimizer")}
+    return at, opts
+
+
 def consider_sensitivity(ident, logs, vehicle, free: Sequence[str], considered: Sequence[str],
                          identify_options: Mapping | None = None, simulators: dict | None = None
                          ) -> ConsiderSensitivity | None:
@@ -76,8 +87,7 @@ def consider_sensitivity(ident, logs, vehicle, free: Sequence[str], considered: 
         return None
     free = tuple(free)
     res = ident.result
-    at = {**dict(zip(res.names, map(float, res.values))), **{c: float(vehicle.params[c]) for c in considered}}
-    opts = {k: v for k, v in dict(identify_options or {}).items() if k not in ("max_iter", "tol", "optimizer")}
+    at, opts = joint_point(ident, vehicle, considered, identify_options)
     names, M = identify_ffad_logs(logs, vehicle, free=free + considered, simulators=simulators,
                                   information_at=at, information_R=res.R, **opts)
     names = list(names)

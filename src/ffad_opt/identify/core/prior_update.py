@@ -407,14 +407,14 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
     ``considered`` parameters (priors ``vehicle.priors``, means their ``vehicle`` values); None
     when there are none."""
     from ..models.aeroelastic.problem import identify_ffad_logs
+    from .consider import joint_point
 
     considered = tuple(considered)
     if not considered:
         return None
     free = tuple(free)
     res = ident.result
-    at = {**dict(zip(res.names, map(float, res.values))), **{c: float(vehicle.params[c]) for c in considered}}
-    opts = {k: v for k, v in dict(identify_options or {}).items() if k not in ("max_iter", "tol", "optimizer")}
+    at, opts = joint_point(ident, vehicle, considered, identify_options)
     at0 = dict(at)
     pri = dict(vehicle.priors)
     sd = np.array([float(pri[c]) for c in considered])
