@@ -40,6 +40,11 @@ class LinearisationPoint:
     noise_w: np.ndarray | None = None
     #: the output weights of the cost ``sum_i weight_i ln r_i`` (None: all 1)
     output_weights: np.ndarray | None = None
+    #: filter error: ``relax(theta, r) -> theta'`` adopts the innovation variances ``r`` with
+    #: the process noise rescaled for them, ``current_r()`` the variances in use (None: output
+    #: error, whose weights are ``1 / r`` directly)
+    relax: Callable | None = None
+    current_r: Callable | None = None
 
     def information(self, theta=None):
         """``(M, G, E, dY)`` at ``theta`` (default: the point): ``M = sum S' W S``, the
@@ -100,7 +105,8 @@ def linearisation_point(prob, method: str, at: Mapping[str, float], R=None,
         noise = set(all_noise_names(fp.model))
         return LinearisationPoint(tuple(fp.names), theta, np.asarray(fp.Z, float), w, lengths,
                                   fp.simulate_sens, "fem", tuple(n for n in fp.names if n in noise),
-                                  _bound(fp, "lower"), _bound(fp, "upper"), w)
+                                  _bound(fp, "lower"), _bound(fp, "upper"), w, None, fp.relaxation.compensate,
+                                  lambda: np.array(fp.relaxation.current_R(), float).ravel())
     theta = np.asarray(prob.start_vector(dict(at)), float)
     _missing(theta, prob.names)
     if r is None:

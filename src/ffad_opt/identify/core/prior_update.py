@@ -36,8 +36,10 @@ import numpy as np
 
 __all__ = ["PriorFit", "PriorUpdate", "gauss_newton_with_priors", "update_considered"]
 
-MAX_ITER = 10
-"""Gauss-Newton iterations of the update (it starts next to the optimum: 2-4 are usual)."""
+MAX_ITER = 40
+"""Gauss-Newton iterations of one round of the update (filter error converges linearly, a
+factor ~4 per iteration: 7-9 from the estimate, up to ~20 when a vehicle value is several
+posterior sd off)."""
 
 TOL = 1e-4
 """Convergence: every step below this many posterior standard deviations."""
@@ -389,15 +391,6 @@ R_TOL = 1e-3
 """The rounds stop when no noise variance changes by more than this fraction."""
 
 
-def _named_values(point, theta) -> dict:
-    """The point's quantities by name at ``theta`` (filter-error process noise back to its
-    standard deviation, the form ``information_at`` takes)."""
-    out = {}
-    for n, v in zip(point.names, np.asarray(theta, float)):
-        out[n] = float(np.sqrt(max(v, 0.0))) if n in point.variance_names else float(v)
-    return out
-
-
 def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Sequence[str],
                       identify_options: Mapping | None = None, simulators: dict | None = None
                       ) -> PriorUpdate | None:
@@ -425,39 +418,49 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
     iterations, steps, fit = 0, (), None
     notes: list = []
     rounds_ok, change = True, np.inf
+    point = identify_ffad_logs(logs, vehicle, free=free + considered, simulators=simulators,
+                               information_at=at, information_R=R, information_point=True, **opts)
+    names = list(point.names)
+    ic = [names.index(c) for c in considered]
+    ow = np.ones(point.Z.shape[1]) if point.output_weights is None else np.asarray(point.output_weights, float)
     for _ in range(R_ROUNDS):
+        # the maximum a posteriori weighs the data by their noise (not by output weights)
+        gp = replace(point, w=point.noise_w) if point.noise_w is not None else point
         try:
-            point = identify_ffad_logs(logs, vehicle, free=free + considered, simulators=simulators,
-                                       information_at=at, information_R=R, information_point=True, **opts)
-            names = list(point.names)
-            ic = [names.index(c) for c in considered]
-            # the maximum a posteriori weighs the data by their noise (not by output weights)
-            point = replace(point, w=point.noise_w) if point.noise_w is not None else point
-            new = gauss_newton_with_priors(point, ic, sd, prior_mean=mean, concentrated=True)
+            new = gauss_newton_with_priors(gp, ic, sd, prior_mean=mean, concentrated=True)
         except IdentificationError:
             if fit is None:
                 raise
             notes.append("the re-estimated noise covariance gives no filter at the updated point: the update of "
-                         "the previous round is kept")
-            rounds_ok = False
+                         "the previous round (its noise covariance) is kept")
             break
         fit = new
+        iterations, steps = iterations + fit.iterations, steps + fit.steps
         if not fit.converged:
             rounds_ok = False
+            notes.append(f"Gauss-Newton did not converge in {fit.iterations} iterations (last step "
+                         f"{fit.steps[-1] if fit.steps else float('nan'):.2g} posterior sd)")
             break
-        iterations, steps = iterations + fit.iterations, steps + fit.steps
         # the noise covariance at the updated point (the residual or innovation variances): the
         # answer then does not depend on the fit with the considered parameters at their means
-        E = point.information(fit.theta)[2]
+        E = gp.information(fit.theta)[2]
         r_new = np.nanmean(np.asarray(E, float) ** 2, axis=0)
-        at = _named_values(point, fit.theta)
-        change = float(np.max(np.abs(np.log(r_new / R))))
-        R = r_new
+        r_old = 1.0 / np.asarray(gp.w, float)
+        change = float(np.max(np.abs(np.log(r_new / r_old))))
         if change < R_TOL:
             break
-    if rounds_ok and change >= R_TOL:
+        if point.relax is not None:   # filter error: R adopted with the process noise rescaled for it
+            theta2 = point.relax(fit.theta, r_new)
+            r_set = point.current_r()
+            if np.allclose(r_set, r_old, rtol=1e-12, atol=0.0):
+                notes.append("the re-estimated noise covariance gives no filter at the updated point: the update "
+                             "with the previous noise covariance is kept")
+                break
+            point = replace(point, theta=np.asarray(theta2, float), w=1.0 / r_set, noise_w=1.0 / r_set)
+        else:
+            point = replace(point, theta=fit.theta, w=ow / r_new, noise_w=1.0 / r_new)
+    if rounds_ok and change >= R_TOL and not notes:
         notes.append(f"the noise covariance still changed by {100 * change:.2g} % in the last of {R_ROUNDS} rounds")
-        rounds_ok = False
     fit = replace(fit, iterations=iterations, steps=steps, converged=bool(fit.converged and rounds_ok))
     if fit.held is not None and np.any(fit.held):
         notes.append("held at a bound: " + ", ".join(n for n, h in zip(names, fit.held) if h))

@@ -189,6 +189,13 @@ class Relaxation:
         st["extrapolated"] = bool(0.0 < c < 0.95)
         return self.current_R() * np.exp(delta / (1.0 - c)) if st["extrapolated"] else r
 
+    def compensate(self, theta, r) -> np.ndarray:
+        """Adopt the innovation variances ``r`` as the filter ``R`` with the free ``F`` entries
+        rescaled for them (the relaxation's step, outside the engine's schedule); ``theta``
+        with the new ``F``, or ``theta`` itself with ``R`` kept when the new ``R`` gives no
+        finite filter run."""
+        return self._compensated(np.asarray(theta, float), np.asarray(r, float).ravel())
+
     def _compensated(self, theta, r) -> np.ndarray:
         """Adopt ``r`` (or its extrapolation) as the filter ``R`` and return ``theta`` with the
         free ``F`` entries rescaled for it (see :meth:`relax`)."""
