@@ -383,7 +383,7 @@ class PriorUpdate:
                    tuple(num(x, "a step") for x in steps), {}, tuple(notes), curv)
 
 
-R_ROUNDS = 4
+R_ROUNDS = 8
 """Rounds of (Gauss-Newton with the noise covariance held, noise covariance re-estimated at the
 result) of :func:`update_considered`."""
 
@@ -450,8 +450,11 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
         if change < R_TOL:
             break
         if point.relax is not None:   # filter error: R adopted with the process noise rescaled for it
-            theta2 = point.relax(fit.theta, r_new)
-            r_set = point.current_r()
+            for frac in (1.0, 0.5, 0.25, 0.125):   # part of the way when the whole gives no filter
+                theta2 = point.relax(fit.theta, r_old * (r_new / r_old) ** frac)
+                r_set = point.current_r()
+                if not np.allclose(r_set, r_old, rtol=1e-12, atol=0.0):
+                    break
             if np.allclose(r_set, r_old, rtol=1e-12, atol=0.0):
                 notes.append("the re-estimated noise covariance gives no filter at the updated point: the update "
                              "with the previous noise covariance is kept")
