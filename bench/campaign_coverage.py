@@ -63,7 +63,7 @@ def _setup(spec_kw):
 
 
 def run_campaign(seed: int, spec_kw: dict, covariance: str, outputs=None, method: str = "oem",
-                 gust: str | None = None) -> dict:
+                 gust: str | None = None, riccati: str | None = None) -> dict:
     """One campaign through the envelope; a JSON-able summary."""
     from ffad_opt.campaign import CampaignSpec, simulate_campaign
     from ffad_opt.envelope import envelope
@@ -75,7 +75,9 @@ def run_campaign(seed: int, spec_kw: dict, covariance: str, outputs=None, method
     t_sim = time.perf_counter() - t0
     env = envelope(logs, base, FREE, altitude_ft=spec.altitude_ft, covariance=covariance, jit="on", truth=truth,
                    names=[f"{kt:g}kt" for kt in spec.speeds_kt], identify_options={"outputs": outputs, "method": method,
-                                                                    **({"gust": gust} if gust else {})},
+                                                                    **({"gust": gust} if gust else {}),
+                                                                    **({"method_options": {"riccati": riccati}}
+                                                                       if riccati else {})},
                    accept_unconverged=True)   # the study records each step's convergence
     d = env.as_dict()
     t = d["truth"]["eta1"]["speed_ktas"]
@@ -157,6 +159,8 @@ def main(argv=None) -> int:
                     help="identification method (auto: fem with turbulence, else oem; the envelope's rule)")
     ap.add_argument("--gust", choices=("dryden", "random-walk"), default=None,
                     help="gust state of the filter-error model (default: the library's, dryden)")
+    ap.add_argument("--riccati", choices=("continuous-discrete", "discrete"), default=None,
+                    help="fem: the filter's gain equation (default: the FFAD logs' default, discrete)")
     ap.add_argument("--json", default=None, help="write every campaign's summary to this file")
     ap.add_argument("--time", action="store_true", help="also time one campaign (simulation + identification)")
     args = ap.parse_args(argv)
@@ -176,7 +180,7 @@ def main(argv=None) -> int:
     bar = StderrProgress("campaigns", unit="campaigns") if sys.stderr.isatty() else None
     t0 = time.perf_counter()
     with dask_client(workers=args.workers, scheduler=args.scheduler) as client:
-        res = map_tasks(run_campaign, seeds, client=client, progress=bar, shared=(spec_kw, args.covariance, outputs, method, args.gust))
+        res = map_tasks(run_campaign, seeds, client=client, progress=bar, shared=(spec_kw, args.covariance, outputs, method, args.gust, args.riccati))
     if bar is not None:
         bar.close()
     wall = time.perf_counter() - t0
