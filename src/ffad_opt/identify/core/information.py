@@ -11,6 +11,9 @@ import numpy as np
 __all__ = ["information_matrix"]
 
 
+_R_SCALES = (1.5, 2.0, 3.0, 5.0, 10.0, 20.0)
+
+
 def information_matrix(prob, method: str, at: Mapping[str, float], R=None, fem_options: Mapping | None = None):
     """``(names, M)``: the information matrix of ``prob`` (an output-error problem,
     :mod:`.segments`; with ``method == "fem"`` its filter-error problem with the ``[fem]`` table
@@ -37,7 +40,17 @@ def information_matrix(prob, method: str, at: Mapping[str, float], R=None, fem_o
         _missing(theta, fp.names)
         if r is None:
             fp.ensure_R(theta) if hasattr(fp, "ensure_R") else None
-        return tuple(fp.names), fp.relaxation.information(theta)
+        M = fp.relaxation.information(theta)
+        if r is not None and not np.all(np.isfinite(M)):
+            # no filter has these innovation variances (the sampled gain, riccati = "discrete",
+            # needs R above what F alone gives: an unconverged fit's innovation variances can be
+            # below its filter's R): the smallest of R x 1.5, 2, 3, 5, 10, 20 that has one
+            for scale in _R_SCALES:
+                fp.reset(r * scale)
+                M = fp.relaxation.information(theta)
+                if np.all(np.isfinite(M)):
+                    break
+        return tuple(fp.names), M
     theta = np.asarray(prob.start_vector(dict(at)), float)
     _missing(theta, prob.names)
     Y, dY = prob.simulate_sens(theta)
