@@ -59,6 +59,10 @@ class LinearisationPoint:
         return M, G, E, dY
 
 
+_R_SCALES = (1.5, 2.0, 3.0, 5.0, 10.0, 20.0)
+"""Innovation-variance scales tried when no sampled filter has the given ones."""
+
+
 def concentration_term(E, dY, w) -> np.ndarray:
     """The part of the Hessian of the *concentrated* cost ``(N/2) sum_i w_i ln r_i(theta)``
     (``r_i = mean_k e_ik^2``: the noise variances estimated with the parameters, as output error
@@ -97,7 +101,16 @@ def linearisation_point(prob, method: str, at: Mapping[str, float], R=None,
         _missing(theta, fp.names)
         if r is None:
             fp.ensure_R(theta) if hasattr(fp, "ensure_R") else None
-        fp.simulate_sens(theta)                 # fixes the filter's R at this point
+        Y, dY = fp.simulate_sens(theta)         # fixes the filter's R at this point
+        if r is not None and not (np.all(np.isfinite(Y)) and np.all(np.isfinite(dY))):
+            # no filter has these innovation variances (the sampled gain, riccati = "discrete",
+            # needs R above what F alone gives: an unconverged fit's innovation variances can be
+            # below its filter's R): the smallest of R x 1.5, 2, 3, 5, 10, 20 that has one
+            for scale in _R_SCALES:
+                fp.reset(r * scale)
+                Y, dY = fp.simulate_sens(theta)
+                if np.all(np.isfinite(Y)) and np.all(np.isfinite(dY)):
+                    break
         w = 1.0 / np.asarray(fp.relaxation.current_R(), float).ravel()
         lengths = tuple(getattr(fp, "lengths", (len(fp.Z),)))
         from ..methods.filter_error.problem import all_noise_names
