@@ -27,7 +27,9 @@ vehicle; control variate ``L_j = g' A^-1 P^-1 (c_j - c0)`` (variance = the state
 exactly).  The sampling of the logs themselves (the noise part) is checked by the coverage
 benches (bench/model_form.py).
 
-Usage: python bench/consider_mc.py [--draws 40] [--seed 7] [--scale 1.0] [--mode update|fixed]
+``--calm``: the same campaign without turbulence, output error (``auto`` updates there).
+
+Usage: python bench/consider_mc.py [--draws 40] [--seed 7] [--scale 1.0] [--mode update|fixed] [--calm]
 (``--scale s`` draws from priors s times their size: s < 1 shows the first-order limit.)
 """
 from __future__ import annotations
@@ -47,6 +49,9 @@ def main(argv=None) -> int:
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--scale", type=float, default=1.0)
     ap.add_argument("--mode", choices=("update", "fixed"), default="update")
+    ap.add_argument("--calm", action="store_true",
+                    help="the campaign without turbulence, identified by output error (what --consider-mode auto "
+                         "updates)")
     args = ap.parse_args(argv)
     if args.draws < 5 or not args.scale > 0:
         print("consider_mc: error: --draws must be at least 5 and --scale positive", file=sys.stderr)
@@ -60,10 +65,10 @@ def main(argv=None) -> int:
     from ffad_opt.vehicle import load_vehicle
 
     t0 = time.perf_counter()
-    spec = CampaignSpec(seed=1)
+    spec = CampaignSpec(seed=1, turbulence_sigma_fps=0.0) if args.calm else CampaignSpec(seed=1)
     logs = campaign_logs(spec, truth_vehicle(spec))
     base = load_vehicle("ffad")
-    opts = {"method": "fem", "jit": "on"}
+    opts = {"method": "oem" if args.calm else "fem", "jit": "on"}
     sims: dict = {}
     ident = identify_ffad_logs(logs, base, free=FREE, simulators=sims, **opts)
     theta = np.asarray(ident.result.values[:len(FREE)], float)
@@ -155,13 +160,20 @@ def _update_mc(args, spec, logs, base, opts, sims, ident, cons, t0) -> int:
     c0 = np.array([base.params[c] for c in cons])
     sd = pu.sd * args.scale
     rng = np.random.default_rng(args.seed)
-    V, L, iters = [], [], []
+    from ffad_opt.errors import IdentificationError
+
+    V, L, iters, failed = [], [], [], []
     for j in range(args.draws):
         c = c0 + sd * rng.standard_normal(len(cons))
         vj = base.with_params(dict(zip(cons, map(float, c))), note="prior draw")
         rj = identify_ffad_logs(logs, vj, free=FREE, simulators=sims,
                                 start=dict(zip(FREE, map(float, ident.result.values[:len(FREE)]))), **opts)
-        uj = update_considered(rj, logs, vj, FREE, cons, opts, sims)
+        try:
+            uj = update_considered(rj, logs, vj, FREE, cons, opts, sims)
+        except IdentificationError as e:   # the tool then holds the considered parameters fixed
+            failed.append(j + 1)
+            print(f"  draw {j + 1:>3}: update failed ({e})", flush=True)
+            continue
         v, _ = resolve_points(prob, np.asarray(uj.values, float)[None, :])
         V.append(float(v[0, 0]) * FPS_TO_KT)
         L.append(float(gain @ (c - c0)))
@@ -175,12 +187,14 @@ def _update_mc(args, spec, logs, base, opts, sims, ident, cons, t0) -> int:
     plain, cv, boot = _variance_ratios(V, L, var_p, rng)
     tot = p["variance"]["speed_ktas2"]
     print()
-    print(f"campaign seed 1, {len(cons)} considered parameters updated by the data, priors x {args.scale:g}; "
+    print(f"campaign seed 1{' (calm, output error)' if args.calm else ''}, {len(cons)} considered parameters updated by the data, priors x {args.scale:g}; "
           f"BFF {p['speed_ktas']:.4f} KTAS; update {pu.iterations} iterations")
     print(f"stated sd: total {np.sqrt(tot['total']):.4f} kt = noise part {np.sqrt(tot['estimated']):.4f} (+) prior part "
           f"{np.sqrt(tot['considered']):.4f} kt; estimates alone {p['speed_ktas_stderr_estimated']:.4f} kt; largest prior "
           "terms: " + ", ".join(f"{c['name']} {100 * c['fraction_of_total']:.1f} %"
                                 for c in p["variance"]["largest_considered"][:3]))
+    if failed:
+        print(f"update failed in {len(failed)} of {args.draws} draws ({', '.join(map(str, failed))}): left out")
     print(f"Monte Carlo ({len(V)} draws of the vehicle values, re-identified and updated): sd {np.std(V, ddof=1):.5f} kt, "
           f"mean shift {np.mean(V) - p['speed_ktas']:+.5f} kt; rms of (V - linear) "
           f"{np.sqrt(np.mean((V - p['speed_ktas'] - L) ** 2)):.5f} kt")

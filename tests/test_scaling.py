@@ -75,7 +75,9 @@ def test_simulator_chunks_equal_one_call(sim50, ffad):
     calls = []
     X, Y = sim50.run(op.x, U, op.p, progress=lambda done, total: calls.append((done, total)))
     assert calls == [(CHUNK_SAMPLES, n - 1), (2 * CHUNK_SAMPLES, n - 1), (n - 1, n - 1)]   # per chunk
-    whole = np.asarray(sim50.step.mapaccum("whole", n - 1)(op.x, U[:-1].T, U[1:].T, op.p)).T
+    assert sim50.fine_columns == 0      # calm: no gust columns on the step grid (an empty input)
+    whole = np.asarray(sim50.step.mapaccum("whole", n - 1)(op.x, U[:-1].T, U[1:].T, np.zeros((0, n - 1)),
+                                                             op.p)).T
     np.testing.assert_array_equal(X[1:], whole)   # same operations in the same order: bit-equal
     assert Y.shape == (n, ffad.model.g.size1_out(0)) and np.all(np.isfinite(Y))
     assert max(k[1] for k in sim50._cache) <= CHUNK_SAMPLES

@@ -41,7 +41,7 @@ from .results import EstimationResult, IterationRecord, MultiStartResult, Parame
 from .statistics import correlation, correlation_warnings, covariance, normal_equations, residual_stats, scaled
 from .simulator import Simulator
 
-__all__ = ["estimate", "estimate_problem", "finish", "evaluate_cost", "multistart", "multistart_problem",
+__all__ = ["bounded_step", "estimate", "estimate_problem", "finish", "evaluate_cost", "multistart", "multistart_problem",
            "METHODS", "PREDICTED_STOP", "MAX_SENSITIVITY_VALUES", "check_problem_size"]
 
 #: stop before a step whose first-order predicted relative decrease of the cost, 2 G.d / N,
@@ -95,6 +95,13 @@ def _solve(M, G, lam, active):
     d = np.zeros(len(G))
     d[free] = z / s
     return d
+
+
+def bounded_step(M, G, lam, theta, lower, upper):
+    """The Gauss-Newton (Levenberg ``lam``) step ``M d = G`` within the bounds: a quantity at a
+    bound the step pushes beyond is held there (active set), the rest solved again; what the
+    engine and the prior update (:mod:`.prior_update`) step with."""
+    return _step(M, G, lam, theta, lower, upper)
 
 
 def _step(M, G, lam, theta, lower, upper):

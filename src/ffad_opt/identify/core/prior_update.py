@@ -163,7 +163,7 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
     the ones at ``prior_index`` with independent normal priors ``N(prior_mean, prior_sd^2)``
     (mean: their values at the point).  Gauss-Newton from the point with the engine's
     active-set step (a quantity at a bound the step pushes beyond is held there,
-    :func:`~.engine._step`), each step halved up to 8 times until the cost falls (a point the
+    :func:`~.engine.bounded_step`), each step halved up to 8 times until the cost falls (a point the
     model cannot be run at counts as a rise).  At the minimum: ``curvature="observed"`` the
     Hessian by central differences of the exact gradient (the Gauss-Newton information leaves
     out the residual curvature, a few per cent on a 60 s record; falls back to it when a
@@ -173,7 +173,7 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
     :class:`~ffad_opt.errors.IdentificationError` when the model cannot be run at the start or
     the information is singular; a cost no step lowers ends the iteration unconverged."""
     from .diagnostics import sandwich_covariance
-    from .engine import _step
+    from .engine import bounded_step
 
     idx = np.asarray(prior_index, int)
     sd = np.asarray(prior_sd, float)
@@ -203,7 +203,7 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
     for it in range(1, max_iter + 1):
         A = M + np.diag(pinv)
         try:
-            d = _step(A, gradient(theta, G), 0.0, theta, lower, upper)
+            d = bounded_step(A, gradient(theta, G), 0.0, theta, lower, upper)
             post_sd = np.sqrt(np.clip(np.diag(np.linalg.inv(A)), 1e-300, None))
         except np.linalg.LinAlgError:
             raise _singular() from None
