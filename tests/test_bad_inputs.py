@@ -112,9 +112,12 @@ def test_ctrl_c_during_monte_carlo_is_one_line(id_json):
     draws run on a 2-process local cluster: exit 130, exactly one line, no process left.
     Before: every worker printed its KeyboardInterrupt and the scheduler its lost-data and
     closed-comm tracebacks (75-439 lines)."""
+    # SIGINT back to its default in the child: a shell's background job (nohup ... &) runs with
+    # SIGINT ignored, and ignored signals are inherited (the command would then never see it)
     p = subprocess.Popen([*CLI, "flutter-boundary", "--identified", str(id_json), "--monte-carlo", "100000",
                           "--workers", "2"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                         start_new_session=True, cwd=REPO)
+                         start_new_session=True, cwd=REPO,
+                         preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     try:
         # wait until both worker processes run (the command's python + 2 workers + resource tracker)
         for _ in range(1200):
