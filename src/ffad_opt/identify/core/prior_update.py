@@ -44,6 +44,11 @@ posterior sd off)."""
 TOL = 1e-4
 """Convergence: every step below this many posterior standard deviations."""
 
+HESSIAN_STEP = 1e-3
+"""Central-difference step of the observed Hessian, in posterior standard deviations: the
+gradient is far from linear over a tenth of one (calm seed-1 campaign: the omega2 column of the
+prior response 15 % off at 0.1, 0.2 % at 0.01, 0.002 % at 0.001 against re-solved estimates)."""
+
 
 @dataclass(frozen=True)
 class PriorFit:
@@ -120,8 +125,8 @@ def _singular():
 
 def observed_hessian(point, theta, G, pinv, step, held, lower, upper, concentrated: bool = False) -> np.ndarray | None:
     """The Hessian of the prior-weighted concentrated cost at ``theta``: central differences of
-    the exact gradient ``G`` (``-dG/dtheta``; one-sided next to a bound; steps ``step``, a
-    tenth of a posterior sd), symmetrised, plus (``concentrated``: the noise variances estimated
+    the exact gradient ``G`` (``-dG/dtheta``; one-sided next to a bound; steps ``step``,
+    :data:`HESSIAN_STEP` posterior sd), symmetrised, plus (``concentrated``: the noise variances estimated
     with the parameters) the outer-product term (:func:`~.information.concentration_term`; the
     update weighs the data by their noise alone) and ``diag(pinv)``; None when a perturbed point
     cannot be run."""
@@ -228,7 +233,7 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
     A = M + np.diag(pinv)
     kind = "gauss-newton"
     if curvature == "observed":
-        H = observed_hessian(point, theta, G, pinv, 0.1 * post_sd, held, lower, upper, concentrated)
+        H = observed_hessian(point, theta, G, pinv, HESSIAN_STEP * post_sd, held, lower, upper, concentrated)
         if H is not None and np.all(np.linalg.eigvalsh(H[np.ix_(~held, ~held)]) > 0):
             A, kind = H, "observed"
     B = M
