@@ -30,20 +30,11 @@ import time
 
 import numpy as np
 
+from ffad_opt.campaign import flight_log
+
 FREE = ("C_Q1_alpha", "zeta1", "omega1")
 CLASSICAL = ("damping_linear", "damping_quadratic", "flutter_margin")
 _CACHE: dict = {}   # per worker process: truth vehicle, simulator (a bench script, not the library)
-
-
-def _flight_log(res):
-    from ffad_opt.flightlog import FlightLog, parse_column
-
-    ch = {}
-    for col, vals in res.log.items():
-        if col != "time_s":
-            name, _, factor = parse_column(col)
-            ch[name] = np.asarray(vals) * factor
-    return FlightLog(res.log["time_s"], ch, metadata=dict(res.metadata))
 
 
 def _setup(spec_kw):
@@ -71,7 +62,7 @@ def run_campaign(seed: int, spec_kw: dict, covariance: str, outputs=None, method
     truth, sim, base = _setup(spec_kw)
     spec = CampaignSpec(**{**spec_kw, "seed": int(seed)})
     t0 = time.perf_counter()
-    logs = [_flight_log(r) for r in simulate_campaign(spec, truth, sim)]
+    logs = [flight_log(r) for r in simulate_campaign(spec, truth, sim)]
     t_sim = time.perf_counter() - t0
     env = envelope(logs, base, FREE, altitude_ft=spec.altitude_ft, covariance=covariance, jit="on", truth=truth,
                    names=[f"{kt:g}kt" for kt in spec.speeds_kt], identify_options={"outputs": outputs, "method": method,
@@ -129,7 +120,7 @@ def time_one_campaign(spec_kw: dict, seed: int, method: str = "oem") -> dict:
         t1 = time.perf_counter()
         res = simulate_campaign(spec, truth, simulator)
         simulator = res[0].info["simulator"]
-        logs = [_flight_log(r) for r in res]
+        logs = [flight_log(r) for r in res]
         t2 = time.perf_counter()
         ident = identify_ffad_logs(logs, base, free=FREE, jit="on", simulators=sims, method=method)
         t3 = time.perf_counter()

@@ -43,6 +43,8 @@ from dataclasses import replace
 
 import numpy as np
 
+from ffad_opt.campaign import flight_log
+
 FREE = ("C_Q1_alpha", "zeta1", "omega1")
 CASES = {
     "true": ({}, {}, None),
@@ -52,17 +54,6 @@ CASES = {
     "modal": ({}, {f"accel_wing_{s}_deflection{i}": 1.1 for s in ("fwd", "aft") for i in (1, 2, 3)}, None),
     "damping": ({}, {"zeta2": 0.9, "zeta3": 0.9}, None),
 }
-
-
-def _flight_log(res):
-    from ffad_opt.flightlog import FlightLog, parse_column
-
-    ch = {}
-    for col, vals in res.log.items():
-        if col != "time_s":
-            name, _, factor = parse_column(col)
-            ch[name] = np.asarray(vals) * factor
-    return FlightLog(res.log["time_s"], ch, metadata=dict(res.metadata))
 
 
 def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True, consider_mode: str = "auto") -> dict:
@@ -84,7 +75,7 @@ def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True, co
         truth = replace(truth, timing={**dict(truth.timing), **timing})
     t0 = time.perf_counter()
     sim_res = simulate_campaign(spec, truth)
-    logs = [_flight_log(r) for r in sim_res]
+    logs = [flight_log(r) for r in sim_res]
     from ffad_opt.identify.core.adequacy import stated_noise
 
     noise = {}

@@ -25,18 +25,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from ffad_opt.campaign import flight_log
+
 FREE = ("C_Q1_alpha", "zeta1", "omega1")
-
-
-def _flight_log(res):
-    from ffad_opt.flightlog import FlightLog, parse_column
-
-    ch = {}
-    for col, vals in res.log.items():
-        if col != "time_s":
-            name, _, factor = parse_column(col)
-            ch[name] = np.asarray(vals) * factor
-    return FlightLog(res.log["time_s"], ch, metadata=dict(res.metadata))
 
 
 def run(seed: int, simulators: dict, spec=None, riccati: str | None = None) -> dict:
@@ -48,7 +39,7 @@ def run(seed: int, simulators: dict, spec=None, riccati: str | None = None) -> d
     spec = replace(spec or CampaignSpec(), seed=int(seed))
     base = load_vehicle(spec.base_vehicle)
     sims = simulate_campaign(spec, truth_vehicle(spec, base))
-    logs = [_flight_log(r) for r in sims]
+    logs = [flight_log(r) for r in sims]
     mo = {"riccati": riccati} if riccati else None
     r = identify_ffad_logs(logs, base, free=FREE, method="fem", simulators=simulators, method_options=mo)
     d = r.result.diagnostics

@@ -73,19 +73,11 @@ def test_prior_in_a_parameter_entry(tmp_path):
 
 @pytest.fixture(scope="module")
 def ident():
-    from ffad_opt.campaign import CampaignSpec, simulate_campaign, truth_vehicle
-    from ffad_opt.flightlog import FlightLog, parse_column
+    from ffad_opt.campaign import CampaignSpec, campaign_logs, truth_vehicle
     from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
 
     spec = CampaignSpec(seed=3, speeds_kt=(36.0, 43.0), duration_s=10.0, turbulence_sigma_fps=0.0)
-    logs = []
-    for r in simulate_campaign(spec, truth_vehicle(spec)):
-        ch = {}
-        for col, vals in r.log.items():
-            if col != "time_s":
-                name, _, f = parse_column(col)
-                ch[name] = np.asarray(vals) * f
-        logs.append(FlightLog(r.log["time_s"], ch, metadata=dict(r.metadata)))
+    logs = campaign_logs(spec, truth_vehicle(spec))
     base = load_vehicle("ffad")
     sims: dict = {}
     res = identify_ffad_logs(logs, base, free=FREE, simulators=sims, tol=1e-9, max_iter=100)

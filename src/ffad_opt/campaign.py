@@ -26,7 +26,7 @@ import numpy as np
 from ffad_opt.errors import InputError
 from ffad_opt.units import KT_TO_FPS
 
-__all__ = ["DEFAULT_FREE", "TRUTH_FACTORS", "CampaignSpec", "campaign_logs", "coverage_task", "log_seed", "log_stems", "predict_campaign",
+__all__ = ["DEFAULT_FREE", "TRUTH_FACTORS", "CampaignSpec", "campaign_logs", "flight_log", "coverage_task", "log_seed", "log_stems", "predict_campaign",
            "simulate_campaign", "truth_flutter", "truth_vehicle", "write_campaign"]
 
 TRUTH_FACTORS = {"C_Q1_alpha": 1.15, "zeta1": 0.70, "omega1": 0.95}
@@ -107,20 +107,23 @@ def simulate_campaign(spec: CampaignSpec, truth=None, simulator=None) -> list:
     return out
 
 
-def campaign_logs(spec: CampaignSpec, truth=None) -> list:
-    """The logs of :func:`simulate_campaign` as :class:`~ffad_opt.flightlog.FlightLog` s in
-    model units (what reading the written CSV files gives), without writing them."""
+def flight_log(result):
+    """One result of :func:`simulate_campaign` (a simulated log) as a
+    :class:`~ffad_opt.flightlog.FlightLog` in model units (what reading its written CSV gives)."""
     from ffad_opt.flightlog import FlightLog, parse_column
 
-    out = []
-    for r in simulate_campaign(spec, truth):
-        ch = {}
-        for col, vals in r.log.items():
-            if col != "time_s":
-                name, _, factor = parse_column(col)
-                ch[name] = np.asarray(vals) * factor
-        out.append(FlightLog(r.log["time_s"], ch, metadata=dict(r.metadata)))
-    return out
+    ch = {}
+    for col, vals in result.log.items():
+        if col != "time_s":
+            name, _, factor = parse_column(col)
+            ch[name] = np.asarray(vals) * factor
+    return FlightLog(result.log["time_s"], ch, metadata=dict(result.metadata))
+
+
+def campaign_logs(spec: CampaignSpec, truth=None) -> list:
+    """The logs of :func:`simulate_campaign` as :class:`~ffad_opt.flightlog.FlightLog` s
+    (:func:`flight_log`), without writing them."""
+    return [flight_log(r) for r in simulate_campaign(spec, truth)]
 
 
 def truth_flutter(vehicle, altitude_ft: float, speed_range_kt=(30.0, 120.0)) -> dict:

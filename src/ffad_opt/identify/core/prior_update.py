@@ -77,11 +77,7 @@ class PriorFit:
     def covariances(self) -> tuple[np.ndarray, np.ndarray]:
         """``(data part, prior part)`` of the posterior covariance (module doc); quantities
         held at a bound have zero rows and columns."""
-        n = len(self.theta)
-        keep = np.ones(n, bool) if self.held is None else ~np.asarray(self.held, bool)
-        Ai = np.zeros((n, n))
-        sub = np.linalg.inv(self.A[np.ix_(keep, keep)])
-        Ai[np.ix_(keep, keep)] = 0.5 * (sub + sub.T)
+        Ai = self.inverse()
         data = Ai @ self.B @ Ai
         prior = (Ai * self.pinv[None, :]) @ Ai
         return 0.5 * (data + data.T), 0.5 * (prior + prior.T)
@@ -413,7 +409,6 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
     free = tuple(free)
     res = ident.result
     at, opts = joint_point(ident, vehicle, considered, identify_options)
-    at0 = dict(at)
     pri = dict(vehicle.priors)
     sd = np.array([float(pri[c]) for c in considered])
     mean = np.array([float(vehicle.params[c]) for c in considered])
@@ -479,7 +474,7 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
     data_r, _ = replace(fit, B=fit.M).covariances()   # white residuals: B = M
     sub = np.ix_(iv, iv)
     cov = {"corrected": (data_c + prior)[sub], "cramer-rao": (data_r + prior)[sub]}
-    start = np.array([float(at0[n]) for n in vfree + considered])
+    start = np.array([float(at[n]) for n in vfree + considered])
     return PriorUpdate(vfree, considered, sd, start, fit.theta[iv], cov,
                        {"corrected": data_c[sub], "cramer-rao": data_r[sub]}, prior[sub], Ai[np.ix_(iv, ic)],
                        fit.iterations, fit.converged, fit.steps,
