@@ -119,18 +119,23 @@ def _singular():
                                "free quantity the data do not determine); --no-consider or --consider-mode fixed")
 
 
-def observed_hessian(point, theta, G, pinv, step, held, lower, upper, concentrated: bool = False) -> np.ndarray | None:
+def observed_hessian(point, theta, G, pinv, step, held, lower, upper, concentrated: bool = False,
+                     columns: Sequence[int] | None = None, output_weights=None) -> np.ndarray | None:
     """The Hessian of the prior-weighted concentrated cost at ``theta``: central differences of
     the exact gradient ``G`` (``-dG/dtheta``; one-sided next to a bound; steps ``step``,
     :data:`HESSIAN_STEP` posterior sd), symmetrised, plus (``concentrated``: the noise variances estimated
-    with the parameters) the outer-product term (:func:`~.information.concentration_term`; the
-    update weighs the data by their noise alone) and ``diag(pinv)``; None when a perturbed point
-    cannot be run."""
+    with the parameters) the outer-product term (:func:`~.information.concentration_term` with
+    the ``output_weights``, default 1: the update weighs the data by their noise alone) and
+    ``diag(pinv)``; None when a perturbed point cannot be run.  ``columns``: difference only
+    these quantities (2 runs each); the other columns are the differenced ones' rows (the
+    Hessian is symmetric), zero where neither is differenced."""
     from .information import concentration_term
 
     n = len(theta)
     H = np.zeros((n, n))
-    for j in range(n):
+    done = np.zeros(n, bool)
+    for j in (range(n) if columns is None else columns):
+        done[j] = True
         if held[j]:
             H[j, j] = 1.0
             continue
@@ -147,11 +152,15 @@ def observed_hessian(point, theta, G, pinv, step, held, lower, upper, concentrat
     # the noise variances are re-estimated at the result (the rounds of update_considered): the
     # cost is the concentrated one, whose Hessian has the outer-product term too
     _, _, E, dY = point.information(theta)
-    C = concentration_term(E, dY, np.ones(E.shape[1])) if concentrated else np.zeros((n, n))
+    ow = np.ones(E.shape[1]) if output_weights is None else np.asarray(output_weights, float)
+    C = concentration_term(E, dY, ow) if concentrated else np.zeros((n, n))
     keep = ~np.asarray(held, bool)
     C[~keep, :] = 0.0
     C[:, ~keep] = 0.0
-    H = 0.5 * (H + H.T) + C + np.diag(pinv)
+    if columns is None:
+        H = 0.5 * (H + H.T) + C + np.diag(pinv)
+    else:   # both differenced: the mean; one: its value (the other entry is 0)
+        H = np.where(np.outer(done, done), 0.5 * (H + H.T), H + H.T) + C + np.diag(pinv)
     return H
 
 
