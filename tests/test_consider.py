@@ -91,19 +91,92 @@ def test_consider_sensitivity_matches_re_estimation(ident):
 
     logs, base, sims, res = ident
     cs = consider_sensitivity(res, logs, base, FREE, CONS, {}, sims)
+    assert cs.linearisation == "observed"          # auto: the tangent for output error
     assert cs.free == FREE and cs.names == CONS and cs.D.shape == (3, 3)
+    gn = consider_sensitivity(res, logs, base, FREE, CONS, {}, sims, linearisation="gauss-newton")
     theta = np.asarray(res.result.values[:3])
     start = dict(zip(FREE, map(float, theta)))
+
+    def secant(c, frac):
+        h = frac * base.priors[c]
+        th = [np.asarray(identify_ffad_logs(logs, base.with_params({c: base.params[c] + sgn * h}), free=FREE,
+                                            simulators=sims, start=start, tol=1e-9, max_iter=100).result.values[:3])
+              for sgn in (1, -1)]
+        return (th[0] - th[1]) / (2 * h)
+
     for j, c in enumerate(CONS):
-        h = 0.2 * base.priors[c]
-        th = []
-        for sgn in (1, -1):
-            r = identify_ffad_logs(logs, base.with_params({c: base.params[c] + sgn * h}), free=FREE, simulators=sims,
-                                   start=start, tol=1e-9, max_iter=100)
-            th.append(np.asarray(r.result.values[:3]))
-        fd = (th[0] - th[1]) / (2 * h)
-        tol = 0.20 if c.startswith("accel_") else 0.03
-        assert np.linalg.norm(cs.D[:, j] - fd) <= tol * np.linalg.norm(fd), (c, cs.D[:, j], fd)
+        fd = secant(c, 0.02)
+        err = np.linalg.norm(cs.D[:, j] - fd) / np.linalg.norm(fd)
+        assert err <= 0.01, (c, cs.D[:, j], fd)
+        assert np.linalg.norm(gn.D[:, j] - fd) <= 0.01 * np.linalg.norm(fd), c
+    # the re-estimate bends: over +-0.2 prior sd the wing deflection's secant is 15 % off its
+    # tangent (the accelerometer's noise variance is re-estimated, and a deflection error
+    # dominates it on a calm log), which is why a 0.2-sd difference is no oracle for D
+    j = CONS.index("accel_wing_fwd_deflection1")
+    fd = secant(CONS[j], 0.2)
+    assert np.linalg.norm(cs.D[:, j] - fd) >= 0.10 * np.linalg.norm(fd)
+
+
+def test_filter_error_consider_variance_matches_monte_carlo_with_re_estimation():
+    """The considered variance of the BFF speed with every prior of the FFAD drawn (25 considered
+    parameters) against a Monte Carlo that identifies again at each draw (a 2-log 10 s turbulent
+    campaign, filter error, 40 draws; control variate: the linear prediction, whose variance is
+    the stated one).  Tolerance 10 % (the issue's); measured 1.009 with ``D`` at the expected
+    noise covariance (the default for filter error), 0.887 with the tangent at the estimate's
+    (whose linear prediction also leaves a 30 % larger remainder).  Also: the expected noise
+    covariance against the mean of the re-estimated innovation variances over the draws."""
+    from ffad_opt.campaign import CampaignSpec, campaign_logs, truth_vehicle
+    from ffad_opt.envelope import _boundary
+    from ffad_opt.flutter.sensitivity import BoundarySensitivity, ResolveProblem, resolve_points
+    from ffad_opt.identify.core.consider import consider_sensitivity, considered_names
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
+    from ffad_opt.units import FPS_TO_KT
+
+    spec = CampaignSpec(seed=3, speeds_kt=(36.0, 43.0), duration_s=10.0)
+    logs = campaign_logs(spec, truth_vehicle(spec))
+    base = load_vehicle("ffad")
+    opts = {"method": "fem", "jit": "on"}
+    sims: dict = {}
+    res = identify_ffad_logs(logs, base, free=FREE, simulators=sims, **opts)
+    cons = considered_names(base, FREE)
+    cs = consider_sensitivity(res, logs, base, FREE, cons, opts, sims)
+    tan = consider_sensitivity(res, logs, base, FREE, cons, opts, sims, linearisation="gauss-newton")
+    assert cs.linearisation == "expected-noise" and len(cs.noise_factor) == 10
+    theta = np.asarray(res.result.values[:3])
+    solver, bres = _boundary(base.with_params(dict(zip(FREE, map(float, theta)))), 3000.0, (30.0, 120.0))
+    bs = BoundarySensitivity(solver.fm, FREE + cons)
+    sens = bs.all([q for q in bres.points if q.genesis_mode == "eta1"][:1])
+    prob = ResolveProblem.of(bs, sens)
+    g = sens[0].dspeed_fps * FPS_TO_KT
+    c0 = np.array([base.params[c] for c in cons])
+    rng = np.random.default_rng(7)
+    start = dict(zip(FREE, map(float, theta)))
+    V, DC, Rs = [], [], []
+    for _ in range(40):
+        dc = cs.sd * rng.standard_normal(len(cons))
+        r = identify_ffad_logs(logs, base.with_params(dict(zip(cons, map(float, c0 + dc)))), free=FREE,
+                               simulators=sims, start=start, **opts)
+        v, _ = resolve_points(prob, np.concatenate([np.asarray(r.result.values[:3]), c0 + dc])[None, :])
+        V.append(float(v[0, 0]) * FPS_TO_KT)
+        DC.append(dc)
+        Rs.append(np.diag(r.result.R) if np.ndim(r.result.R) == 2 else np.asarray(r.result.R))
+    V, DC = np.array(V), np.array(DC)
+    assert np.isfinite(V).all()
+
+    def ratio(s):
+        gc = g[3:] + g[:3] @ s.D
+        var = float(np.sum((gc * s.sd) ** 2))
+        L = DC @ gc
+        rem = V - V.mean() - (L - L.mean())
+        return (var + np.var(rem, ddof=1) + 2 * np.cov(L, rem)[0, 1]) / var, float(np.sqrt(np.mean(rem ** 2)))
+
+    (r_cs, rem_cs), (r_tan, rem_tan) = ratio(cs), ratio(tan)
+    assert abs(r_cs - 1.0) <= 0.10, (r_cs, r_tan)
+    assert rem_cs < 0.9 * rem_tan, (rem_cs, rem_tan)
+    r_hat = np.diag(res.result.R) if np.ndim(res.result.R) == 2 else np.asarray(res.result.R)
+    mean_factor = np.mean(Rs, axis=0) / r_hat
+    print("R*/R_hat", np.round(cs.noise_factor, 3), "MC", np.round(mean_factor, 3), "ratios", r_cs, r_tan, rem_cs, rem_tan)
+    assert np.allclose(cs.noise_factor, mean_factor, rtol=0.10), (cs.noise_factor, mean_factor)
 
 
 def test_considered_variance_matches_monte_carlo_over_the_priors(ident):
