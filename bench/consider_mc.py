@@ -5,7 +5,11 @@ One campaign (``scripts/make_campaign.py`` defaults: seed 1, three 20 s logs at 
 3000 ft, turbulence 1 ft/s; joint filter error of C_Q1_alpha, zeta1, omega1 as ``envelope``
 does).  The considered parameters are the FFAD vehicle's priors (``problems/ffad.toml``
 ``[priors]``) that are not free.  Predicted: ``var_c = sum_j (g_c,j sd_j)^2`` with
-``g_c = dV/dc + dV/dtheta D`` (:mod:`ffad_opt.identify.core.consider`, :mod:`ffad_opt.flutter.consider`).
+``g_c = dV/dc + dV/dtheta D`` (:mod:`ffad_opt.identify.core.consider`, :mod:`ffad_opt.flutter.consider`;
+``D`` as ``envelope`` takes it: for filter error at the noise covariance expected over the
+priors, whose per-output factors are printed beside the Monte Carlo mean of the re-estimated
+ones; the tangent at the estimate's noise covariance, the former ``D``, is printed for
+comparison on the same draws).
 Monte Carlo: draw ``c_j`` from the priors (independent normals, seed ``--seed``), identify
 again from the same logs with the vehicle at ``c_j`` (start: the nominal estimate), re-solve the
 BFF point exactly (Newton, :func:`ffad_opt.flutter.sensitivity.resolve_points`) at
@@ -30,11 +34,13 @@ benches (bench/model_form.py).
 ``--calm``: the same campaign without turbulence, output error (``auto`` updates there).
 
 Usage: python bench/consider_mc.py [--draws 40] [--seed 7] [--scale 1.0] [--mode update|fixed] [--calm]
-(``--scale s`` draws from priors s times their size: s < 1 shows the first-order limit.)
+(``--scale s`` draws from priors s times their size, and the stated figure is made with them:
+s < 1 shows the first-order limit.)
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 
@@ -75,10 +81,14 @@ def main(argv=None) -> int:
     cons = considered_names(base, FREE)
     if args.mode == "update":
         return _update_mc(args, spec, logs, base, opts, sims, ident, cons, t0)
-    cs = consider_sensitivity(ident, logs, base, FREE, cons, opts, sims)
+    # the priors x scale in the vehicle the consider covariance reads (the expected noise
+    # covariance depends on their size)
+    pveh = dataclasses.replace(base, priors={k: v * args.scale for k, v in base.priors.items()})
+    cs = consider_sensitivity(ident, logs, pveh, FREE, cons, opts, sims)
+    tan = consider_sensitivity(ident, logs, pveh, FREE, cons, opts, sims, linearisation="gauss-newton")
     pts, _ = predict_flutter(base, FREE, ident.result, spec.altitude_ft, consider=cs)
     p = pts["eta1"]
-    var_c = p["variance"]["speed_ktas2"]["considered"] * args.scale ** 2
+    var_c = p["variance"]["speed_ktas2"]["considered"]
     # the exact re-solve over (free, considered) at the identified vehicle
     veh = base.with_params(dict(zip(FREE, map(float, theta))), note="identified")
     solver, res = _boundary(veh, spec.altitude_ft, (30.0, 120.0))
@@ -89,10 +99,12 @@ def main(argv=None) -> int:
     prob = ResolveProblem.of(bs, sens)
     g = sens[0].dspeed_fps * FPS_TO_KT
     gc = g[len(FREE):] + g[:len(FREE)] @ cs.D
+    gt = g[len(FREE):] + g[:len(FREE)] @ tan.D
+    var_t = float(np.sum((gt * tan.sd) ** 2))
     c0 = np.array([base.params[c] for c in cons])
-    sd = cs.sd * args.scale
+    sd = cs.sd
     rng = np.random.default_rng(args.seed)
-    V, L = [], []
+    V, L, Lt, Rs = [], [], [], []
     start = dict(zip(FREE, map(float, theta)))
     for j in range(args.draws):
         c = c0 + sd * rng.standard_normal(len(cons))
@@ -102,26 +114,42 @@ def main(argv=None) -> int:
         v, _ = resolve_points(prob, np.concatenate([th, c])[None, :])
         V.append(float(v[0, 0]) * FPS_TO_KT)
         L.append(float(gc @ (c - c0)))
+        Lt.append(float(gt @ (c - c0)))
+        Rs.append(_variances(rj.result.R))
         print(f"  draw {j + 1:>3}: V {V[-1]:.3f} kt (linear {p['speed_ktas'] + L[-1]:.3f}), "
               f"{'converged' if rj.result.converged else 'NOT converged'}", flush=True)
+    Lt = np.array(Lt)[np.isfinite(V)]
+    factor_mc = np.mean(Rs, axis=0) / _variances(ident.result.R)
     V, L = np.array(V), np.array(L)
     ok = np.isfinite(V)
     V, L = V[ok], L[ok]
     dev = V - np.mean(V)
 
     plain, cv, boot = _variance_ratios(V, L, var_c, rng)
+    _, cv_t, boot_t = _variance_ratios(V, Lt, var_t, rng)
     print()
     print(f"campaign seed 1, {len(cons)} considered parameters, priors x {args.scale:g}; BFF {p['speed_ktas']:.3f} KTAS")
-    print(f"first-order considered sd {np.sqrt(var_c):.4f} kt (estimated part sd "
+    print(f"considered sd {np.sqrt(var_c):.4f} kt ({cs.linearisation}; estimated part sd "
           f"{np.sqrt(p['variance']['speed_ktas2']['estimated']):.4f} kt); largest: "
           + ", ".join(f"{c['name']} {100 * c['fraction_of_total']:.0f} %" for c in p["variance"]["largest_considered"][:3]))
+    if cs.noise_factor is not None:
+        print("noise variances R*/R_hat expected over the priors: " + " ".join(f"{x:.2f}" for x in cs.noise_factor)
+              + "; Monte Carlo mean of the re-estimated: " + " ".join(f"{x:.2f}" for x in factor_mc))
     print(f"Monte Carlo ({len(V)} draws solved of {args.draws}, re-identified): sd {np.std(dev, ddof=1):.4f} kt, "
           f"mean shift {np.mean(V) - p['speed_ktas']:+.4f} kt; rms of (V - linear) {np.sqrt(np.mean((V - p['speed_ktas'] - L) ** 2)):.4f} kt")
-    print(f"variance ratio MC / first order: plain {plain:.3f} +- {boot[:, 0].std():.3f}, "
+    print(f"the tangent at the estimate's noise covariance (gauss-newton): sd {np.sqrt(var_t):.4f} kt, ratio (control "
+          f"variate) {cv_t:.3f} +- {boot_t[:, 1].std():.3f}, rms of (V - linear) "
+          f"{np.sqrt(np.mean((V - p['speed_ktas'] - Lt) ** 2)):.4f} kt")
+    print(f"variance ratio MC / stated: plain {plain:.3f} +- {boot[:, 0].std():.3f}, "
           f"control variate {cv:.3f} +- {boot[:, 1].std():.3f}")
     print(f"elapsed_s: {time.perf_counter() - t0:.0f}")
     print(f"considered_variance_ratio: {cv:.3f}")
     return 0
+
+
+def _variances(R) -> np.ndarray:
+    """The noise variances of an estimate's ``R`` (its diagonal, or the vector itself)."""
+    return np.diag(R).copy() if np.ndim(R) == 2 else np.asarray(R, float).ravel().copy()
 
 
 def _variance_ratios(V, L, var, rng):
