@@ -174,10 +174,18 @@ def consider_sensitivity(ident, logs, vehicle, free: Sequence[str], considered: 
     if D is None:
         D, it, dr = _information_d(point, ic, sd)
         if linearisation == "expected-noise":
+            from ffad_opt.errors import IdentificationError
+
             r_hat = np.diag(res.R).copy() if np.ndim(res.R) == 2 else np.asarray(res.R, float).ravel().copy()
-            for _ in range(NOISE_ROUNDS):
-                D, it, dr = _information_d(point_at(r_hat + dr), ic, sd)
-            factor = tuple(float(x) for x in (r_hat + dr) / r_hat)
+            D0, it0 = D, it
+            try:
+                for _ in range(NOISE_ROUNDS):
+                    D, it, dr = _information_d(point_at(r_hat + dr), ic, sd)
+                factor = tuple(float(x) for x in (r_hat + dr) / r_hat)
+            except IdentificationError:   # no filter at R* (not met on the FFAD campaigns): the tangent
+                D, it, factor = D0, it0, None
+            if factor is None or not np.all(np.isfinite(D)):
+                D, it, kind, factor = D0, it0, "gauss-newton", None
     vfree = tuple(f for f in free if f in vehicle.params)   # timing elements are not flutter parameters
     rows = [it.index(names.index(f)) for f in vfree]
     return ConsiderSensitivity(vfree, considered, sd, D[rows, :],

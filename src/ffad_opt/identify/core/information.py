@@ -142,9 +142,9 @@ def information_matrix(prob, method: str, at: Mapping[str, float], R=None, fem_o
     (:func:`linearisation_point`).  Output error: ``sum S' W R^-1 S`` with the problem's output
     weights ``W``; filter error: the innovations' (:meth:`~ffad_opt.identify.methods.filter_error.relaxation.Relaxation.information`).  This is the Gauss-Newton (Fisher) form:
     it leaves out the residual curvature ``sum e' W d2y/dtheta dc``, which vanishes with white
-    residuals as N grows but is not nothing on a short record (tests/test_consider.py: the
-    estimate's shift with a wing accelerometer's modal deflection 15 % off on two calm 10 s
-    logs, with a damping or a generalized mass within 3 %)."""
+    residuals as N grows (tests/test_consider.py: the estimate's shift with a wing
+    accelerometer's modal deflection on two calm 10 s logs within 0.23 % of the estimate made
+    again at +-0.02 prior sd; the observed Hessian 0.15 %)."""
     pt = linearisation_point(prob, method, at, R, fem_options)
     M = pt.information()[0]
     return pt.names, M
