@@ -2,14 +2,17 @@
 parameters held fixed, and the considered share of a flutter interval.
 
 Oracles:
-* ``D = d theta_hat / d c`` (:func:`ffad_opt.identify.core.consider.consider_sensitivity`, one
-  information matrix at the estimate) against central differences of the estimate made again
-  with ``c`` moved by +-0.2 prior sd (a calm 2-log output-error campaign, converged to 1e-9:
-  the re-estimates are exact to far below the tolerance).  Tolerance 3 % of the column for a
-  damping and a generalized mass; 20 % for a wing accelerometer's modal deflection, where the
-  Gauss-Newton (Fisher) form of ``D`` the issue prescribes, ``-M^-1 J_theta' W J_c``, leaves out
-  the residual curvature ``sum e' W d2y/dtheta dc`` (measured 15 % here; the exact derivative of
-  the gradient, by central differences, agrees with the re-estimation to 1.6 %).
+* the tangent ``D = d theta_hat / d c`` (:func:`ffad_opt.identify.core.consider.consider_sensitivity`,
+  output error: the observed Hessian; and its Gauss-Newton form) against central differences of
+  the estimate made again with ``c`` moved by +-0.02 prior sd (a calm 2-log output-error
+  campaign, converged to 1e-9).  Tolerance 1 % of the column (measured: below 0.001 % for a
+  damping and a generalized mass, 0.15 % for a wing accelerometer's modal deflection, 0.23 %
+  in the Gauss-Newton form).  The earlier oracle, +-0.2 prior sd, needed 20 % for the
+  deflection: the re-estimate bends that much over 0.2 sd (asserted: >= 10 %), not ``D``.
+* filter error: the considered variance with ``D`` at the noise covariance expected over the
+  priors (the default there) against a Monte Carlo that identifies again at every draw (all 25
+  priors, 40 draws): within 10 % (the issue's); the expected noise covariance against the
+  draws' re-estimated one.
 * the considered variance of the flutter speed (:func:`ffad_opt.flutter.consider.consider_point`)
   against a Monte Carlo over the priors of the exactly re-solved BFF point at
   ``(theta_hat + D dc, c0 + dc)`` (4000 draws: the sample variance's relative standard error
@@ -175,7 +178,6 @@ def test_filter_error_consider_variance_matches_monte_carlo_with_re_estimation()
     assert rem_cs < 0.9 * rem_tan, (rem_cs, rem_tan)
     r_hat = np.diag(res.result.R) if np.ndim(res.result.R) == 2 else np.asarray(res.result.R)
     mean_factor = np.mean(Rs, axis=0) / r_hat
-    print("R*/R_hat", np.round(cs.noise_factor, 3), "MC", np.round(mean_factor, 3), "ratios", r_cs, r_tan, rem_cs, rem_tan)
     assert np.allclose(cs.noise_factor, mean_factor, rtol=0.10), (cs.noise_factor, mean_factor)
 
 
