@@ -132,9 +132,9 @@ def consider_sensitivity(ident, logs, vehicle, free: Sequence[str], considered: 
       Measured (bench/consider_mc.py, seed-1 campaign, filter error, 25 considered): the
       filter's gain at ``R*`` is what matters (the weights alone at ``R*`` change nothing), the
       Monte Carlo with the estimate made again then has 0.99 times the stated variance, against
-      0.88 with the tangent.  Output error has no gain, and there the weights at ``R*`` move the
-      figure away from its Monte Carlo (calm 2-log campaign: 1.41 against the tangent's 1.24),
-      so ``auto`` keeps the tangent for it.
+      0.88 with the tangent.  Output error has no gain: ``auto`` keeps the tangent for it (calm
+      seed-1 campaign, 200 draws: 0.97 +- 0.05; on a short calm 2-log campaign the weights at
+      ``R*`` moved the figure away from its Monte Carlo, 1.41 against the tangent's 1.24).
     * ``"observed"``: the tangent at the estimate, ``D = -H_tt^-1 H_tc`` with ``H`` the observed
       Hessian of the concentrated cost (:func:`observed_d`; falls back to ``"gauss-newton"``
       when a perturbed point cannot be run): what the estimate made again follows for small
