@@ -69,6 +69,7 @@ def test_envelope_predicts_the_truth_bff(campaign, capsys):
             assert p["speed_ktas_stderr"] == pytest.approx(v["total"] ** 0.5, rel=1e-12)
             w = p["speed_ktas_interval"][1] - p["speed_ktas_interval"][0]
             assert w == pytest.approx(2 * 1.959963985 * v["total"] ** 0.5, rel=1e-8)
+            assert p["variance"]["if_known"][-1]["group"] == "all considered parameters"
             top = p["variance"]["largest_considered"]
             assert 1 <= len(top) <= 5 and all(t["name"] in d["considered"] for t in top)
     assert d["errors_kt"][-1]["model_adequate"] is True
@@ -101,6 +102,11 @@ def test_envelope_table_and_plot(campaign, env_json, capsys):
     text = capsys.readouterr().out
     assert code == 0 and "BFF KTAS" in text and "truth (sidecars)" in text and "ZW" in text
     assert "considered parameters (vehicle priors, updated by the data" in text and "adequacy unknown" not in text
+    # per branch, what would narrow its last interval (flutter.narrowing)
+    import re
+
+    assert len(re.findall(r"speed stderr \d\.\d{3} kt; if known exactly: [a-z ]+ \d\.\d{3}, .*"
+                          r"all considered parameters \d\.\d{3} kt", text)) == 2
 
 
 @pytest.mark.parametrize("argv, pattern", [

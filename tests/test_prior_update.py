@@ -127,6 +127,12 @@ def test_prediction_from_the_update_splits_its_variance_and_beats_the_fixed_one(
     assert lo <= tv <= hi
     assert abs(p["speed_ktas"] - tv) < abs(fx["eta1"]["speed_ktas"] - tv)
     assert sum(c["variance_ktas2"] for c in p["variance"]["largest_considered"]) <= v["considered"] * (1 + 1e-9)
+    # what would narrow it (flutter.narrowing): every group known leaves at most the total, all of
+    # them known the least; here (wing deflections 10 % off in the vehicle, calm) the mass and
+    # inertia scales narrow most (0.0092 of 0.0100 kt), all known 0.0062 kt
+    rows = {r["group"]: r["speed_ktas_stderr"] for r in p["variance"]["if_known"]}
+    assert len(rows) == 7 and max(rows.values()) <= p["speed_ktas_stderr"] * (1 + 1e-12)
+    assert rows["all considered parameters"] == min(rows.values()) < 0.8 * p["speed_ktas_stderr"]
     # far narrower than holding the priors fixed, never narrower than the estimates alone
     assert p["speed_ktas_stderr"] < 0.5 * fx["eta1"]["speed_ktas_stderr"]
     assert p["speed_ktas_stderr"] >= p["speed_ktas_stderr_estimated"]

@@ -16,6 +16,9 @@ With the considered parameters *updated by the data* (the default,
 :mod:`ffad_opt.identify.core.prior_update`) the point is predicted at the joint estimate and its
 interval is that of the joint posterior covariance; :func:`update_point` splits its variance
 exactly into the noise part and the priors' part, one additive term per considered parameter.
+
+Both give ``variance["if_known"]``: the speed's standard error if a group of considered
+parameters were known exactly (:mod:`.narrowing`: what to measure to narrow the interval).
 """
 from __future__ import annotations
 
@@ -25,6 +28,8 @@ import numpy as np
 
 from ffad_opt import atmosphere
 from ffad_opt.units import FPS_TO_KT
+
+from .narrowing import if_known_additive, if_known_joint
 
 __all__ = ["consider_point", "update_point"]
 
@@ -68,7 +73,8 @@ def consider_point(d: dict, s_theta: dict, s_c, consider, z: float, altitude_ft:
                                 "dspeed_ktas_direct": float(direct[j]), "dspeed_ktas_total": float(gc[j]),
                                 "variance_ktas2": float(contrib[j]),
                                 "fraction_of_total": float(contrib[j] / (var_e + var_c)) if var_e + var_c > 0 else 0.0}
-                               for j in order if contrib[j] > 0]}
+                               for j in order if contrib[j] > 0],
+        "if_known": if_known_additive(var_e + var_c, contrib, consider.names)}
 
 
 def update_point(d: dict, s_all: dict, update, kind: str, estimated, z: float, top: int = 5) -> None:
@@ -104,4 +110,5 @@ def update_point(d: dict, s_all: dict, update, kind: str, estimated, z: float, t
                                 "dspeed_ktas_direct": float(g[nf + j]),
                                 "variance_ktas2": float(contrib[j]),
                                 "fraction_of_total": float(contrib[j] / tot) if tot > 0 else 0.0}
-                               for j in order if contrib[j] > 0]}
+                               for j in order if contrib[j] > 0],
+        "if_known": if_known_joint(update.covariance[kind], g, update.names, update.considered)}

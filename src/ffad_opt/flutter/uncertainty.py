@@ -716,9 +716,16 @@ def format_intervals(ub: UncertainBoundary) -> str:
     if ub.intervals and ub.intervals[0].variance is not None:
         v = ub.intervals[0].variance
         top = ", ".join(f"{c['name']} {100 * c['fraction_of_total']:.0f} %" for c in v["largest_considered"][:3])
+        how = ("updated by the data: joint estimate with the priors" if "updated" in str(v.get("method", ""))
+               else "not estimated: consider covariance")
         lines.append(f"intervals include {len(ub.consider.get('parameters', {}))} considered parameters (vehicle "
-                     f"priors, not estimated): at the first point {100 * v['considered_fraction']:.0f} % of the "
-                     f"variance is considered" + (f" (largest: {top})" if top else ""))
+                     f"priors, {how}): at the first point {100 * v['considered_fraction']:.0f} % of the "
+                     f"variance is the priors' part" + (f" (largest: {top})" if top else ""))
+        if v.get("if_known"):
+            from ffad_opt.envelope_report import if_known_line
+
+            lines.append("at the first point: " + if_known_line(
+                {"variance": v, "speed_ktas_stderr": ub.intervals[0].speed_ktas_stderr}))
     if ub.intervals:
         sens = ub.intervals[0].speed_ktas_sensitivity
         lines.append("speed sensitivities (kt per parameter unit) at the first point: "
