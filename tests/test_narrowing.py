@@ -75,3 +75,20 @@ def test_every_prior_of_the_ffad_file_is_in_a_named_group():
         "modal damping", "modal frequencies", "generalized masses", "mass and inertia", "sensor modal deflections",
         "sensor stations", "mode shape at the cg", "aerodynamic coefficients", "timing elements"]
     assert group_of("not_a_parameter") == "not_a_parameter"
+
+
+def test_a_quantity_without_posterior_variance():
+    """A considered parameter held at a bound has a zero row and column in the posterior
+    covariance: knowing it removes nothing, and the others' figures are those without it
+    (the pseudo-inverse; 1e-9)."""
+    names = ["zeta1", "zeta2", "M2", "omega2"]
+    C = _cov(4, 11)
+    C[:, 1] = C[1, :] = 0.0
+    g = np.array([1.0, 50.0, -3.0, 0.2])
+    rows = {r["group"]: r["speed_ktas_stderr"] for r in if_known_joint(C, g, names, names[1:])}
+    tot = math.sqrt(g @ C @ g)
+    assert rows["modal damping"] == pytest.approx(tot, rel=1e-12)
+    keep = [0, 2, 3]
+    sub = {r["group"]: r["speed_ktas_stderr"] for r in if_known_joint(C[np.ix_(keep, keep)], g[keep],
+                                                                        [names[i] for i in keep], ["M2", "omega2"])}
+    assert rows["all considered parameters"] == pytest.approx(sub["all considered parameters"], rel=1e-9)

@@ -92,11 +92,9 @@ def if_known_joint(cov, g, names: Sequence[str], considered: Sequence[str]) -> l
     def reduction(idx):
         K = [pos[i] for i in idx]
         h = C[:, K].T @ g
-        CKK = C[np.ix_(K, K)]
-        try:
-            return float(h @ np.linalg.solve(CKK, h))
-        except np.linalg.LinAlgError:
-            return float(h @ np.linalg.pinv(CKK) @ h)
+        # pseudo-inverse: a quantity held at a bound has no posterior variance (a zero row)
+        CKK = 0.5 * (C[np.ix_(K, K)] + C[np.ix_(K, K)].T)
+        return float(h @ np.linalg.pinv(CKK, rcond=1e-12, hermitian=True) @ h)
 
     return if_known(tot, reduction, considered)
 
