@@ -107,7 +107,10 @@ def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True, co
             "covered": bool(lo <= tv <= hi and blo <= tb <= bhi),
             "covered_estimated": bool(elo <= tv <= ehi and eblo <= tb <= ebhi),
             "bff_covered": bool(lo <= tv <= hi), "bff_covered_estimated": bool(elo <= tv <= ehi),
-            "width_kt": hi - lo, "width_estimated_kt": ehi - elo, "adequate": verdict.adequate, "failed": failed,
+            "width_kt": hi - lo, "width_estimated_kt": ehi - elo,
+            "z": (p["speed_ktas"] - tv) / p["speed_ktas_stderr"],
+            "z_estimated": (p.get("speed_ktas_estimated", p["speed_ktas"]) - tv)
+            / p.get("speed_ktas_stderr_estimated", p["speed_ktas_stderr"]), "adequate": verdict.adequate, "failed": failed,
             "advice": verdict.warning(), "converged": bool(ident.result.converged),
             "largest_considered": [c["name"] for c in p.get("variance", {}).get("largest_considered", [])[:3]],
             "seconds": time.perf_counter() - t0,
@@ -168,6 +171,11 @@ def main(argv=None) -> int:
               f"{sum(not r['adequate'] for r in tr) / len(tr):.2f}, median width {np.median([r['width_kt'] for r in tr]):.3f} kt "
               f"= {np.median([r['width_kt'] for r in tr]) / np.median([r['width_estimated_kt'] for r in tr]):.1f}x the "
               "estimated-only (pre-issue-14) width")
+        z = np.array([r["z"] for r in tr])
+        ze = np.array([r["z_estimated"] for r in tr])
+        print(f"true model: BFF error / stated stderr: rms {np.sqrt(np.mean(z ** 2)):.2f} (mean {z.mean():+.2f}; "
+              f"estimated-only: rms {np.sqrt(np.mean(ze ** 2)):.2f}, mean {ze.mean():+.2f}; 1 if the stated "
+              "stderr is the spread over campaigns, less if the interval is conservative)")
     fr = [r for r in rows if r["freed"]]
     if fr:
         print(f"element freed: coverage {sum(r['covered'] for r in fr) / len(fr):.2f} ({len(fr)} runs)")
