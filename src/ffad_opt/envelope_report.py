@@ -67,6 +67,8 @@ def format_envelope(res: EnvelopeResult) -> str:
                          + ("  [!] model inadequate" if s.adequate is False else ""))
         last = next((s.points[g] for s in reversed(res.steps) if s.points.get(g) is not None), None)
         if cons and last is not None and last.get("variance", {}).get("if_known"):
+            from ffad_opt.flutter.narrowing import if_known_line
+
             lines.append("      " + if_known_line(last))
         d = res.default.get(g)
         lines.append(f"      default model ({res.vehicle}): "
@@ -111,17 +113,6 @@ def format_envelope(res: EnvelopeResult) -> str:
         if " warning: model inadequate: " not in nt:   # printed above
             lines.append(f"note: {nt}")
     return "\n".join(lines)
-
-
-def if_known_line(point: dict, top: int = 3) -> str:
-    """One line: the point's speed standard error now and if the most narrowing groups of
-    considered parameters, and all of them, were known exactly (``variance["if_known"]``,
-    :mod:`ffad_opt.flutter.narrowing`)."""
-    rows = point["variance"]["if_known"]
-    groups = [r for r in rows if r["group"] != "all considered parameters"][:top]
-    alls = [r for r in rows if r["group"] == "all considered parameters"]
-    txt = ", ".join(f"{r['group']} {r['speed_ktas_stderr']:.3f}" for r in groups + alls)
-    return f"speed stderr {point['speed_ktas_stderr']:.3f} kt; if known exactly: {txt} kt"
 
 
 def _modal_lines(res: EnvelopeResult) -> list[str]:

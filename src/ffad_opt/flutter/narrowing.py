@@ -30,7 +30,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-__all__ = ["GROUPS", "group_of", "groups", "if_known", "if_known_joint", "if_known_additive"]
+__all__ = ["GROUPS", "group_of", "groups", "if_known", "if_known_joint", "if_known_additive", "if_known_line"]
 
 #: (group, pattern of the parameter names in it) in report order
 GROUPS = (
@@ -104,3 +104,14 @@ def if_known_additive(total_var: float, contrib, considered: Sequence[str]) -> l
     covariance's ``(g_c,j sd_j)^2``): a group known removes its terms."""
     c = np.asarray(contrib, float)
     return if_known(total_var, lambda idx: float(np.sum(c[list(idx)])), considered)
+
+
+def if_known_line(point: dict, top: int = 3) -> str:
+    """One line: the point's speed standard error now and if the most narrowing groups of
+    considered parameters, and all of them, were known exactly (``variance["if_known"]``,
+    :mod:`ffad_opt.flutter.narrowing`)."""
+    rows = point["variance"]["if_known"]
+    best = [r for r in rows if r["group"] != "all considered parameters"][:top]
+    alls = [r for r in rows if r["group"] == "all considered parameters"]
+    txt = ", ".join(f"{r['group']} {r['speed_ktas_stderr']:.3f}" for r in best + alls)
+    return f"speed stderr {point['speed_ktas_stderr']:.3f} kt; if known exactly: {txt} kt"

@@ -722,7 +722,7 @@ def format_intervals(ub: UncertainBoundary) -> str:
                      f"priors, {how}): at the first point {100 * v['considered_fraction']:.0f} % of the "
                      f"variance is the priors' part" + (f" (largest: {top})" if top else ""))
         if v.get("if_known"):
-            from ffad_opt.envelope_report import if_known_line
+            from .narrowing import if_known_line
 
             lines.append("at the first point: " + if_known_line(
                 {"variance": v, "speed_ktas_stderr": ub.intervals[0].speed_ktas_stderr}))
