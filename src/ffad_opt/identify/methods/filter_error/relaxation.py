@@ -10,8 +10,9 @@ chapter 5), which the host forwards:
 * **R relaxation**: the filter ``R`` is held for the first ``f_update_from`` re-estimations,
   then adopted after every step (every other update Aitken-extrapolated), the free ``F``
   entries rescaled to keep the gain about the same (``F_j <- F_j sum_i c_ij^2/r_i
-  sqrt(r_i'/r_i) / sum_i c_ij^2/r_i``, the change halved up to twice when it raises
-  ``det R``); a mismatch ``R`` vs ``cov(nu)`` growing three times in a row freezes ``R``.
+  sqrt(r_i'/r_i) / sum_i c_ij^2/r_i``; a state no output measures directly weighted by the
+  first power of ``A`` that brings it to the outputs, :func:`compensation_weights`; the
+  change halved up to twice when it raises ``det R``); a mismatch ``R`` vs ``cov(nu)`` growing three times in a row freezes ``R``.
 * **diag(K C) <= 1**: steps projected onto the linearised constraint
   (:func:`constraint_projection`, the book's eq. 5.39), rows left above 1 restored by damped
   Newton steps (:meth:`Relaxation.restore`), start values with ``F`` reduced until the
@@ -31,7 +32,7 @@ from ffad_opt.errors import IdentificationError, InputError
 
 from ...core.statistics import normal_equations, scaled
 
-__all__ = ["FilterHost", "Relaxation", "RelaxationHooks", "constraint_projection"]
+__all__ = ["FilterHost", "Relaxation", "RelaxationHooks", "compensation_weights", "constraint_projection"]
 
 
 def constraint_projection(M, Gc, s) -> np.ndarray:
@@ -42,6 +43,33 @@ def constraint_projection(M, Gc, s) -> np.ndarray:
     X = np.linalg.lstsq(Ms, G.T, rcond=1e-13)[0]
     lam = np.linalg.lstsq(G @ X, s, rcond=1e-13)[0]
     return -(X @ lam) / sc
+
+
+def compensation_weights(A, C) -> np.ndarray:
+    """``(ny, nx)`` weights of the ``F`` compensation: how much output ``i`` sees state ``j``.
+    ``c_ij^2`` (the book's) for every state some output measures directly; for a state no
+    output measures (a column of ``C`` all zero, e.g. the gust state when every output is a
+    sensor-filter state) ``(C A^k)_ij^2`` with the smallest ``k`` that makes its column
+    nonzero: the leading term ``(C A^k)_ij s^k / k!`` of output ``i``'s response a time ``s``
+    after a disturbance of state ``j``, so the outputs are weighted by what reaches them first,
+    as ``c_ij^2`` does for a measured state (``k = 0``).  Without that the compensation factor
+    of such a state is 1 (no output weighs it), ``F`` is not rescaled when ``R`` is adopted,
+    and with the sampled gain a much smaller ``R`` then has no filter at all ("F too large for
+    this R"), so ``R`` is never adopted (docs/identification.md, "The sampled gain with sensor
+    filters").  A state no power of ``A`` brings to an output keeps weight 0 (factor 1)."""
+    A = np.asarray(A, float)
+    C = np.asarray(C, float)
+    M = C
+    W = M * M
+    missing = ~np.any(M != 0, axis=0)
+    for _ in range(len(A) - 1):
+        if not missing.any():
+            break
+        M = M @ A
+        reach = missing & np.any(M != 0, axis=0)
+        W[:, reach] = M[:, reach] * M[:, reach]
+        missing &= ~reach
+    return W
 
 
 @runtime_checkable
@@ -202,8 +230,8 @@ class Relaxation:
         st = self._state
         r_old = self.current_R()
         r = self._accelerated(r)
-        C = self.host.gain_at(theta).C
-        w = (C * C) / r_old[:, None]                       # (ny, nx): c_ij^2 / r_i
+        g = self.host.gain_at(theta)
+        w = compensation_weights(g.A, g.C) / r_old[:, None]   # (ny, nx): c_ij^2 / r_i
         den = w.sum(axis=0)
         num = (w * np.sqrt(r / r_old)[:, None]).sum(axis=0)
         factor = np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
