@@ -91,3 +91,23 @@ def test_segmented_host_gives_its_R_to_every_segment(hosts):
     assert all(np.array_equal(p.R, r) for p in two.parts)
     kc = two.gain(theta, derivatives=False).KC
     assert kc.shape == (2 * two.model.nx,) and np.all(kc <= 1.0 + 1e-9)   # diag(K_s C_s) of both segments, <= 1 at the start
+
+
+def test_compensation_weights_see_a_state_no_output_measures():
+    """The F compensation's weights: ``c_ij^2`` where an output measures the state (the book's,
+    bitwise), ``(C A^k)_ij^2`` with the first ``k`` that reaches an output where none does (the
+    gust behind sensor-filter states), 0 where no ``k`` does.  States: x0 measured by y0, x1 a
+    disturbance driving x0 (``a01 = 2``) and the filter x2 (``a21 = 3``), x2 measured by y1,
+    x3 decoupled and unmeasured."""
+    A = np.array([[-1.0, 2.0, 0.0, 0.0],
+                  [0.0, -0.5, 0.0, 0.0],
+                  [0.0, 3.0, -4.0, 0.0],
+                  [0.0, 0.0, 0.0, -2.0]])
+    C = np.array([[0.7, 0.0, 0.0, 0.0],
+                  [0.0, 0.0, 1.5, 0.0]])
+    W = rx.compensation_weights(A, C)
+    assert np.array_equal(W[:, [0, 2, 3]], (C * C)[:, [0, 2, 3]])          # measured: c^2 (bitwise); x3: 0
+    assert np.allclose(W[:, 1], [(0.7 * 2.0) ** 2, (1.5 * 3.0) ** 2], rtol=1e-14, atol=0)   # x1: C A, k = 1
+    C2 = C.copy()
+    C2[0, 1] = 0.1                                                         # x1 measured by y0: c^2 only
+    assert np.array_equal(rx.compensation_weights(A, C2), C2 * C2)

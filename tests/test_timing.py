@@ -177,6 +177,35 @@ def test_identify_recovers_the_element(element, truth, other):
     assert se < 0.1 * truth   # and the log determines it well
 
 
+def test_freed_sensor_filter_converges_with_the_sampled_gain():
+    """Filter error with the exactly sampled gain (the FFAD default) on a 10 s campaign log (40
+    KTAS, Dryden turbulence 1 ft/s, noise) whose truth has a 20 Hz filter on every response
+    channel, ``sensor_filter_hz`` freed from none (start 12.5 Hz): the relaxation reaches ``R =
+    cov(innovations)`` (converged, R never frozen) and the cut-off is recovered within 3
+    Cramer-Rao errors and 1 Hz (seeds 1-5: 19.50-20.20 Hz, se 0.30-0.33 Hz).  Every output is
+    then a filter state, so no output measures the gust state directly: with the book's ``F``
+    compensation (factor 1 for it) the adopted R had no sampled filter ("F too large for this
+    R") and R stayed at its output-error start, 4.6-6 (log) away from the innovation variances:
+    not converged, or R frozen (:func:`~ffad_opt.identify.methods.filter_error.relaxation.compensation_weights`)."""
+    from dataclasses import replace
+
+    from ffad_opt.campaign import CampaignSpec, flight_log, simulate_campaign, truth_vehicle
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
+    from ffad_opt.vehicle import load_vehicle
+
+    spec = CampaignSpec(seed=1, duration_s=10.0, speeds_kt=(40.0,))
+    truth = replace(truth_vehicle(spec), timing={"sensor_filter_hz": 20.0})
+    logs = [flight_log(r) for r in simulate_campaign(spec, truth)]
+    ident = identify_ffad_logs(logs, load_vehicle(spec.base_vehicle), method="fem",
+                               free=("C_Q1_alpha", "zeta1", "omega1", "sensor_filter_hz"))
+    r = ident.result
+    assert r.converged and r.r_frozen_after is None, r.message
+    assert not any(w.startswith("not converged") for w in r.warnings), r.warnings
+    est, se = r["sensor_filter_hz"].value, r["sensor_filter_hz"].stderr
+    assert abs(est - 20.0) < min(3 * se, 1.0), (est, se)
+    assert se < 0.05 * 20.0
+
+
 def test_measured_deflections_do_not_get_input_elements(tmp_path, capsys):
     """A log without '# surface_columns: commands' (every existing log) refuses a freed servo."""
     log = ROOT / "data" / "flighttest" / "ffad_3000ft_60fps_3211_delta3.csv"
