@@ -52,8 +52,11 @@ def compensation_weights(A, C) -> np.ndarray:
     sensor-filter state) ``(C A^k)_ij^2`` with the smallest ``k`` that makes its column
     nonzero: the leading term ``(C A^k)_ij s^k / k!`` of output ``i``'s response a time ``s``
     after a disturbance of state ``j``, so the outputs are weighted by what reaches them first,
-    as ``c_ij^2`` does for a measured state (``k = 0``).  Without that the compensation factor
-    of such a state is 1 (no output weighs it), ``F`` is not rescaled when ``R`` is adopted,
+    as ``c_ij^2`` does for a measured state (``k = 0``).  Behind first-order sensor filters
+    ``k = 1`` and ``(C A)_ij = 2 pi f_c c_ij`` (``c_ij`` the unfiltered model's), so one
+    cut-off on every channel gives exactly the book's factor of the model without filters.
+    Without that the compensation factor of such a state is 1 (no output weighs it), ``F``
+    is not rescaled when ``R`` is adopted,
     and with the sampled gain a much smaller ``R`` then has no filter at all ("F too large for
     this R"), so ``R`` is never adopted (docs/identification.md, "The sampled gain with sensor
     filters").  A state no power of ``A`` brings to an output keeps weight 0 (factor 1)."""

@@ -16,7 +16,9 @@ length and time step share one compiled filter record.
 The relaxation and the ``diag(K C) <= 1`` safeguard are the single-record method's (the
 object :class:`~.relaxation.Relaxation`: ``relax``, ``restore``, ``step_constraint``),
 applied to the stacked rows of all segments: ``diag(K_s C_s) <= 1`` for every segment ``s``;
-the ``F`` compensation after an ``R`` update uses the mean over the segments of ``c_ij^2``.
+the ``F`` compensation after an ``R`` update uses the mean over the segments of ``c_ij^2``
+(for a state no output measures, :func:`~.relaxation.compensation_weights` of that RMS ``C``
+and the first segment's ``A``).
 """
 from __future__ import annotations
 
@@ -175,7 +177,8 @@ class SegmentedFilterProblem(RelaxationHooks):
     def _stack(self, gains) -> FilterGain:
         """One :class:`FilterGain` standing for all segments: ``KC`` / ``gradKC`` stacked
         (rows of segment after segment, ``gradKC`` in global columns); ``C`` the RMS over
-        the segments (the ``F`` compensation uses ``c_ij^2``); ``K``, ``P``, ``A`` of the first."""
+        the segments (the ``F`` compensation uses ``c_ij^2``); ``K``, ``P``, ``A`` of the first (the
+        compensation's ``C A^k`` of a state no output measures)."""
         KC = np.concatenate([g.KC for g in gains])
         grad = None
         if all(g.gradKC is not None for g in gains):
