@@ -23,7 +23,8 @@ the model) and with it freed (``+servo_tau_s`` ...).  Per case: coverage of the 
 BT speeds (both inside) by the total intervals (estimated + considered) and by the
 estimated-only ones (what the interval was before issue 14), the fraction flagged inadequate,
 the fraction *honest* (covered or flagged; ``hon.est``: the same with the estimated-only
-intervals), the median BFF interval widths.  Final line ``honest_fraction: X``: over
+intervals), the median BFF interval widths; per freed element, how often its own 95 %
+interval covers its true value and how often the fit converged.  Final line ``honest_fraction: X``: over
 every run of every case, the fraction covered or flagged.
 
 Usage: python bench/model_form.py [--seeds 2] [--first-seed 1] [--cases true,servo,...] [--json OUT]
@@ -111,7 +112,11 @@ def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True, co
             "advice": verdict.warning(), "converged": bool(ident.result.converged),
             "largest_considered": [c["name"] for c in p.get("variance", {}).get("largest_considered", [])[:3]],
             "seconds": time.perf_counter() - t0,
-            **({f"{element}_estimate": float(ident.result[element].value)} if freed and element else {})}
+            **({f"{element}_estimate": float(ident.result[element].value),
+                f"{element}_stderr": float(ident.result[element].stderr),
+                f"{element}_covered": bool(abs(ident.result[element].value - timing[element])
+                                           <= 1.959964 * ident.result[element].stderr)}
+               if freed and element else {})}
 
 
 def main(argv=None) -> int:
@@ -171,6 +176,14 @@ def main(argv=None) -> int:
     fr = [r for r in rows if r["freed"]]
     if fr:
         print(f"element freed: coverage {sum(r['covered'] for r in fr) / len(fr):.2f} ({len(fr)} runs)")
+        for case in dict.fromkeys(r["case"] for r in fr):
+            el = CASES[case][2]
+            rs = [r for r in fr if r["case"] == case]
+            print(f"  {el}: its own 95 % interval covers {CASES[case][0][el]:g} in "
+                  f"{sum(r[el + '_covered'] for r in rs)}/{len(rs)}, converged {sum(r['converged'] for r in rs)}/{len(rs)}, "
+                  f"mean {np.mean([r[el + '_estimate'] for r in rs]):.4g} (sd over runs "
+                  f"{np.std([r[el + '_estimate'] for r in rs], ddof=1) if len(rs) > 1 else float('nan'):.2g}, "
+                  f"median stated se {np.median([r[el + '_stderr'] for r in rs]):.2g})")
     print(f"considered parameters: {args.consider_mode}")
     print(f"elapsed_s: {time.perf_counter() - t0:.0f}")
     if args.json:
