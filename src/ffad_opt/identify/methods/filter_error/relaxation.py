@@ -10,9 +10,11 @@ chapter 5), which the host forwards:
 * **R relaxation**: the filter ``R`` is held for the first ``f_update_from`` re-estimations,
   then adopted after every step (every other update Aitken-extrapolated), the free ``F``
   entries rescaled to keep the gain about the same (``F_j <- F_j sum_i c_ij^2/r_i
-  sqrt(r_i'/r_i) / sum_i c_ij^2/r_i``; a state no output measures directly weighted by the
-  first power of ``A`` that brings it to the outputs, :func:`compensation_weights`; the
-  change halved up to twice when it raises ``det R``); a mismatch ``R`` vs ``cov(nu)`` growing three times in a row freezes ``R``.
+  sqrt(r_i'/r_i) / sum_i c_ij^2/r_i``, the change halved up to twice when it raises
+  ``det R``; when that gives no filter for the new ``R``, again with a state no output
+  measures weighted by the first power of ``A`` that brings it to the outputs,
+  :func:`compensation_weights`); a mismatch ``R`` vs ``cov(nu)`` growing three times in a row
+  freezes ``R``.
 * **diag(K C) <= 1**: steps projected onto the linearised constraint
   (:func:`constraint_projection`, the book's eq. 5.39), rows left above 1 restored by damped
   Newton steps (:meth:`Relaxation.restore`), start values with ``F`` reduced until the
@@ -55,11 +57,12 @@ def compensation_weights(A, C) -> np.ndarray:
     as ``c_ij^2`` does for a measured state (``k = 0``).  Behind first-order sensor filters
     ``k = 1`` and ``(C A)_ij = 2 pi f_c c_ij`` (``c_ij`` the unfiltered model's), so one
     cut-off on every channel gives exactly the book's factor of the model without filters.
-    Without that the compensation factor of such a state is 1 (no output weighs it), ``F``
-    is not rescaled when ``R`` is adopted,
-    and with the sampled gain a much smaller ``R`` then has no filter at all ("F too large for
-    this R"), so ``R`` is never adopted (docs/identification.md, "The sampled gain with sensor
-    filters").  A state no power of ``A`` brings to an output keeps weight 0 (factor 1)."""
+    With the book's weights the factor of such a state is 1 (no output weighs it), ``F`` is
+    not rescaled when ``R`` is adopted, and with the sampled gain a much smaller ``R`` then has
+    no filter at all ("F too large for this R"), so ``R`` was never adopted
+    (docs/identification.md, "The sampled gain with sensor filters"); :meth:`Relaxation.relax`
+    uses these weights when the book's give no filter.  A state no power of ``A`` brings to an
+    output keeps weight 0 (factor 1)."""
     A = np.asarray(A, float)
     C = np.asarray(C, float)
     M = C
@@ -229,12 +232,33 @@ class Relaxation:
 
     def _compensated(self, theta, r) -> np.ndarray:
         """Adopt ``r`` (or its extrapolation) as the filter ``R`` and return ``theta`` with the
-        free ``F`` entries rescaled for it (see :meth:`relax`)."""
+        free ``F`` entries rescaled for it (see :meth:`relax`): by the book's weights
+        ``c_ij^2``, and when none of their trials gives a finite filter run (no sampled filter
+        for the new ``R``: "F too large for this R") by :func:`compensation_weights`, which
+        also weigh the states no output measures (the gust behind sensor-filter states, whose
+        book factor is 1); ``R`` is kept only when neither gives one."""
         st = self._state
         r_old = self.current_R()
         r = self._accelerated(r)
         g = self.host.gain_at(theta)
-        w = compensation_weights(g.A, g.C) / r_old[:, None]   # (ny, nx): c_ij^2 / r_i
+        C = g.C
+        W = C * C                                          # (ny, nx): c_ij^2
+        best = self._trials(theta, r, r_old, W)
+        if not math.isfinite(best[1]):
+            W2 = compensation_weights(g.A, C)
+            if not np.array_equal(W2, W):
+                best = self._trials(theta, r, r_old, W2)
+        if not math.isfinite(best[1]):
+            st["R"] = r_old  # the new R gives no finite filter run: keep the old one
+            return theta
+        return best[2]
+
+    def _trials(self, theta, r, r_old, W):
+        """``(infeasible, cost, theta)`` of the best of up to three trials: the free ``F``
+        entries rescaled by the factor of the weights ``W`` (``(ny, nx)``, divided by
+        ``r_old`` here), the change halved while it raises ``det R`` or leaves
+        ``diag(K C) > 1``; ``R`` set to ``r``."""
+        w = W / r_old[:, None]                             # c_ij^2 / r_i
         den = w.sum(axis=0)
         num = (w * np.sqrt(r / r_old)[:, None]).sum(axis=0)
         factor = np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
@@ -243,7 +267,7 @@ class Relaxation:
         F_old = theta[sl].copy()                           # variances F_ii^2
         F_new = F_old * factor[self.host.Q_idx] ** 2
         cost_before = float(np.sum(np.log(r)))
-        st["R"] = r.copy()
+        self._state["R"] = r.copy()
         best = None  # (infeasible, cost, theta): feasible diag(K C) <= 1 first, then det R
         for _ in range(3 if n_f else 1):
             trial = theta.copy()
@@ -262,10 +286,7 @@ class Relaxation:
             if cost <= cost_before and not over:
                 break
             F_new = 0.5 * (F_new + F_old)
-        if not math.isfinite(best[1]):
-            st["R"] = r_old  # the new R gives no finite filter run: keep the old one
-            return theta
-        return best[2]
+        return best
 
     def restore(self, theta, M=None, tol: float = 1e-9, max_iter: int = 8) -> np.ndarray:
         """``theta`` moved onto ``diag(K C) <= 1 + tol`` by damped Newton steps on the violated
