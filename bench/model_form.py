@@ -179,11 +179,11 @@ def main(argv=None) -> int:
         for case in dict.fromkeys(r["case"] for r in fr):
             el = CASES[case][2]
             rs = [r for r in fr if r["case"] == case]
+            est = [r[el + "_estimate"] for r in rs]
+            sd = f"sd over runs {np.std(est, ddof=1):.2g}, " if len(rs) > 1 else ""
             print(f"  {el}: its own 95 % interval covers {CASES[case][0][el]:g} in "
                   f"{sum(r[el + '_covered'] for r in rs)}/{len(rs)}, converged {sum(r['converged'] for r in rs)}/{len(rs)}, "
-                  f"mean {np.mean([r[el + '_estimate'] for r in rs]):.4g} (sd over runs "
-                  f"{np.std([r[el + '_estimate'] for r in rs], ddof=1) if len(rs) > 1 else float('nan'):.2g}, "
-                  f"median stated se {np.median([r[el + '_stderr'] for r in rs]):.2g})")
+                  f"mean {np.mean(est):.4g} ({sd}median stated se {np.median([r[el + '_stderr'] for r in rs]):.2g})")
     print(f"considered parameters: {args.consider_mode}")
     print(f"elapsed_s: {time.perf_counter() - t0:.0f}")
     if args.json:

@@ -17,8 +17,8 @@ The relaxation and the ``diag(K C) <= 1`` safeguard are the single-record method
 object :class:`~.relaxation.Relaxation`: ``relax``, ``restore``, ``step_constraint``),
 applied to the stacked rows of all segments: ``diag(K_s C_s) <= 1`` for every segment ``s``;
 the ``F`` compensation after an ``R`` update uses the mean over the segments of ``c_ij^2``
-(for a state no output measures, :func:`~.relaxation.compensation_weights` of that RMS ``C``
-and the first segment's ``A``).
+(when those give no filter for the new ``R``, :func:`~.relaxation.compensation_weights` of
+that RMS ``C`` and the first segment's ``A``).
 """
 from __future__ import annotations
 
