@@ -175,3 +175,29 @@ def test_sampled_gain_whitens_the_elastic_channels_of_a_campaign(tmp_path, ffad)
     for o in ("az", "accel_cb_fwd"):
         i = book.outputs.index(o)
         assert book.ljung_box[i] > book.critical and book.acf[i, 0] < -0.05, (o, book.ljung_box[i], book.acf[i, 0])
+
+
+@pytest.mark.parametrize("n_logs", [1, 2])
+def test_fem_keeps_the_bounds_of_the_common_parameters(tmp_path, n_logs):
+    """The filter-error problem of several logs (and of one) has the output-error problem's
+    bounds on the common parameters: a freed timing element's (a factor 2 either side of its
+    start: ``sensor_filter_hz`` 6.25-25 Hz at 50 Hz; its RK4 substeps are chosen for them) and
+    the caller's.  They were lost (the segments' own problems carry none): on the seed-1
+    campaign with a 20 Hz filter on every channel, filter error with ``sensor_filter_body_hz``
+    alone freed ended at 54 Hz, ``sensor_filter_structural_hz`` alone at 31.9 Hz."""
+    from ffad_opt.identify.methods.filter_error.estimate import fem_problem
+    from ffad_opt.identify.models.aeroelastic.noise import GUST_NOISE, gust_noise_start
+    from ffad_opt.vehicle import load_vehicle
+
+    _, paths = _logs(tmp_path, 2.0, speeds=(36.0, 43.0)[:n_logs])
+    free = FREE + ("sensor_filter_hz",)
+    ident = identify_ffad_logs([read_log(p) for p in paths], load_vehicle("ffad"), free=free, method="oem",
+                               max_iter=0, gust_state=True, bounds={"zeta1": (0.001, 0.1)})
+    base = ident.problem
+    prob = fem_problem(base, {GUST_NOISE: gust_noise_start("dryden")})
+    for name, want in (("sensor_filter_hz", (6.25, 25.0)), ("zeta1", (0.001, 0.1)), ("omega1", (-np.inf, np.inf))):
+        j, k = list(prob.names).index(name), list(base.names).index(name)
+        assert (base.lower[k], base.upper[k]) == want
+        assert (prob.lower[j], prob.upper[j]) == want, name
+    sl = prob.noise_slice
+    assert np.all(np.asarray(prob.lower)[sl] == 0.0)    # process-noise variances

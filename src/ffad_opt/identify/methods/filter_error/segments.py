@@ -212,7 +212,8 @@ def segmented_filter_problem(base, noise: Mapping[str, float] | None = None,
     estimated initial states, substeps, compilation), the same process-noise entries in every
     segment (``noise``: start values; default :func:`~.setup.default_noise` of the
     stacked data), one filter record per distinct segment shape, and the bounds of ``base``
-    for the per-segment initial states."""
+    for the common parameters (its segments' problems do not carry them) and the per-segment
+    initial states."""
     segs = base.segments
     if len(getattr(base, "segments", ())) and any(len(getattr(s, "bias_idx", ())) for s in segs):
         raise IdentificationError("method fem does not estimate output biases; remove them "
@@ -232,6 +233,10 @@ def segmented_filter_problem(base, noise: Mapping[str, float] | None = None,
     kinds = list(first.kinds[:n_c])
     lower = list(first.lower[:n_c])
     upper = list(first.upper[:n_c])
+    # the common parameters' bounds are those of ``base`` (its segments' problems have none)
+    common = {nm: (lo, hi) for nm, lo, hi in zip(base.names, base.lower, base.upper)}
+    for k, nm in enumerate(names[:len(first.p_idx)]):
+        lower[k], upper[k] = common[nm]
     columns = []
     for p, seg, sn, bcols in zip(parts, segs, base.segment_names, base.columns):
         if p.names[:n_c] != first.names[:n_c]:

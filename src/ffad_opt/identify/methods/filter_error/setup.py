@@ -150,7 +150,7 @@ def filter_problem_from(base, noise: Mapping[str, float] | None = None, noise_fr
     :class:`~.linear_simulator.LinearSimulator`, gives the exact-discretisation record of
     :mod:`.linear`); ``jit`` compiles the filter recursion (default: when the
     output-error simulator of ``base`` is compiled)."""
-    base = _single_record(base)
+    outer, base = base, _single_record(base)
     model = base.model
     if len(getattr(base, "bias_idx", ())):
         raise IdentificationError("method fem does not estimate output biases; remove them "
@@ -163,8 +163,10 @@ def filter_problem_from(base, noise: Mapping[str, float] | None = None, noise_fr
     free = tuple(model.params[i] for i in base.p_idx)
     fixed = {k: float(v) for i, (k, v) in enumerate(zip(model.params, base.p_base))
              if i not in set(base.p_idx.tolist()) and np.isfinite(v)}
+    # the free parameters' bounds: a several-record problem holds them itself (its segments'
+    # problems are built without), so a one-segment one gives its own
     bounds = {nm: (lo if np.isfinite(lo) else None, hi if np.isfinite(hi) else None)
-              for nm, lo, hi in zip(base.names, base.lower, base.upper)
+              for nm, lo, hi in zip(outer.names, outer.lower, outer.upper)
               if nm in free and (np.isfinite(lo) or np.isfinite(hi))}
     sim = base.simulator
     noise = default_noise(model, base.outputs, base.Z, base.dt) if noise is None else dict(noise)
