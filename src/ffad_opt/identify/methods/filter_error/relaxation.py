@@ -11,7 +11,10 @@ chapter 5), which the host forwards:
   then adopted after every step (every other update Aitken-extrapolated), the free ``F``
   entries rescaled to keep the gain about the same (``F_j <- F_j sum_i c_ij^2/r_i
   sqrt(r_i'/r_i) / sum_i c_ij^2/r_i``, the change halved up to twice when it raises
-  ``det R``); a mismatch ``R`` vs ``cov(nu)`` growing three times in a row freezes ``R``.
+  ``det R``; when that gives no filter for the new ``R``, again with a state no output
+  measures weighted by the first power of ``A`` that brings it to the outputs,
+  :func:`compensation_weights`); a mismatch ``R`` vs ``cov(nu)`` growing three times in a row
+  freezes ``R``.
 * **diag(K C) <= 1**: steps projected onto the linearised constraint
   (:func:`constraint_projection`, the book's eq. 5.39), rows left above 1 restored by damped
   Newton steps (:meth:`Relaxation.restore`), start values with ``F`` reduced until the
@@ -31,7 +34,7 @@ from ffad_opt.errors import IdentificationError, InputError
 
 from ...core.statistics import normal_equations, scaled
 
-__all__ = ["FilterHost", "Relaxation", "RelaxationHooks", "constraint_projection"]
+__all__ = ["FilterHost", "Relaxation", "RelaxationHooks", "compensation_weights", "constraint_projection"]
 
 
 def constraint_projection(M, Gc, s) -> np.ndarray:
@@ -42,6 +45,37 @@ def constraint_projection(M, Gc, s) -> np.ndarray:
     X = np.linalg.lstsq(Ms, G.T, rcond=1e-13)[0]
     lam = np.linalg.lstsq(G @ X, s, rcond=1e-13)[0]
     return -(X @ lam) / sc
+
+
+def compensation_weights(A, C) -> np.ndarray:
+    """``(ny, nx)`` weights of the ``F`` compensation: how much output ``i`` sees state ``j``.
+    ``c_ij^2`` (the book's) for every state some output measures directly; for a state no
+    output measures (a column of ``C`` all zero, e.g. the gust state when every output is a
+    sensor-filter state) ``(C A^k)_ij^2`` with the smallest ``k`` that makes its column
+    nonzero: the leading term ``(C A^k)_ij s^k / k!`` of output ``i``'s response a time ``s``
+    after a disturbance of state ``j``, so the outputs are weighted by what reaches them first,
+    as ``c_ij^2`` does for a measured state (``k = 0``).  Behind first-order sensor filters
+    ``k = 1`` and ``(C A)_ij = 2 pi f_c c_ij`` (``c_ij`` the unfiltered model's), so one
+    cut-off on every channel gives exactly the book's factor of the model without filters.
+    With the book's weights the factor of such a state is 1 (no output weighs it), ``F`` is
+    not rescaled when ``R`` is adopted, and with the sampled gain a much smaller ``R`` then has
+    no filter at all ("F too large for this R"), so ``R`` was never adopted
+    (docs/identification.md, "The sampled gain with sensor filters"); :meth:`Relaxation.relax`
+    uses these weights when the book's give no filter.  A state no power of ``A`` brings to an
+    output keeps weight 0 (factor 1)."""
+    A = np.asarray(A, float)
+    C = np.asarray(C, float)
+    M = C
+    W = M * M
+    missing = ~np.any(M != 0, axis=0)
+    for _ in range(len(A) - 1):
+        if not missing.any():
+            break
+        M = M @ A
+        reach = missing & np.any(M != 0, axis=0)
+        W[:, reach] = M[:, reach] * M[:, reach]
+        missing &= ~reach
+    return W
 
 
 @runtime_checkable
@@ -198,12 +232,33 @@ class Relaxation:
 
     def _compensated(self, theta, r) -> np.ndarray:
         """Adopt ``r`` (or its extrapolation) as the filter ``R`` and return ``theta`` with the
-        free ``F`` entries rescaled for it (see :meth:`relax`)."""
+        free ``F`` entries rescaled for it (see :meth:`relax`): by the book's weights
+        ``c_ij^2``, and when none of their trials gives a finite filter run (no sampled filter
+        for the new ``R``: "F too large for this R") by :func:`compensation_weights`, which
+        also weigh the states no output measures (the gust behind sensor-filter states, whose
+        book factor is 1); ``R`` is kept only when neither gives one."""
         st = self._state
         r_old = self.current_R()
         r = self._accelerated(r)
-        C = self.host.gain_at(theta).C
-        w = (C * C) / r_old[:, None]                       # (ny, nx): c_ij^2 / r_i
+        g = self.host.gain_at(theta)
+        C = g.C
+        W = C * C                                          # (ny, nx): c_ij^2
+        best = self._trials(theta, r, r_old, W)
+        if not math.isfinite(best[1]):
+            W2 = compensation_weights(g.A, C)
+            if not np.array_equal(W2, W):
+                best = self._trials(theta, r, r_old, W2)
+        if not math.isfinite(best[1]):
+            st["R"] = r_old  # the new R gives no finite filter run: keep the old one
+            return theta
+        return best[2]
+
+    def _trials(self, theta, r, r_old, W):
+        """``(infeasible, cost, theta)`` of the best of up to three trials: the free ``F``
+        entries rescaled by the factor of the weights ``W`` (``(ny, nx)``, divided by
+        ``r_old`` here), the change halved while it raises ``det R`` or leaves
+        ``diag(K C) > 1``; ``R`` set to ``r``."""
+        w = W / r_old[:, None]                             # c_ij^2 / r_i
         den = w.sum(axis=0)
         num = (w * np.sqrt(r / r_old)[:, None]).sum(axis=0)
         factor = np.where(den > 0, num / np.where(den > 0, den, 1.0), 1.0)
@@ -212,7 +267,7 @@ class Relaxation:
         F_old = theta[sl].copy()                           # variances F_ii^2
         F_new = F_old * factor[self.host.Q_idx] ** 2
         cost_before = float(np.sum(np.log(r)))
-        st["R"] = r.copy()
+        self._state["R"] = r.copy()
         best = None  # (infeasible, cost, theta): feasible diag(K C) <= 1 first, then det R
         for _ in range(3 if n_f else 1):
             trial = theta.copy()
@@ -231,10 +286,7 @@ class Relaxation:
             if cost <= cost_before and not over:
                 break
             F_new = 0.5 * (F_new + F_old)
-        if not math.isfinite(best[1]):
-            st["R"] = r_old  # the new R gives no finite filter run: keep the old one
-            return theta
-        return best[2]
+        return best
 
     def restore(self, theta, M=None, tol: float = 1e-9, max_iter: int = 8) -> np.ndarray:
         """``theta`` moved onto ``diag(K C) <= 1 + tol`` by damped Newton steps on the violated
