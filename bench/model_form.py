@@ -23,7 +23,8 @@ the model) and with it freed (``+servo_tau_s`` ...).  Per case: coverage of the 
 BT speeds (both inside) by the total intervals (estimated + considered) and by the
 estimated-only ones (what the interval was before issue 14), the fraction flagged inadequate,
 the fraction *honest* (covered or flagged; ``hon.est``: the same with the estimated-only
-intervals), the median BFF interval widths.  Final line ``honest_fraction: X``: over
+intervals), the median BFF interval widths; per freed element, how often its own 95 %
+interval covers its true value and how often the fit converged.  Final line ``honest_fraction: X``: over
 every run of every case, the fraction covered or flagged.
 
 Usage: python bench/model_form.py [--seeds 2] [--first-seed 1] [--cases true,servo,...] [--json OUT]
@@ -107,11 +108,18 @@ def run(case: str, seed: int, freed: bool, sims: dict, consider: bool = True, co
             "covered": bool(lo <= tv <= hi and blo <= tb <= bhi),
             "covered_estimated": bool(elo <= tv <= ehi and eblo <= tb <= ebhi),
             "bff_covered": bool(lo <= tv <= hi), "bff_covered_estimated": bool(elo <= tv <= ehi),
-            "width_kt": hi - lo, "width_estimated_kt": ehi - elo, "adequate": verdict.adequate, "failed": failed,
+            "width_kt": hi - lo, "width_estimated_kt": ehi - elo,
+            "z": (p["speed_ktas"] - tv) / p["speed_ktas_stderr"],
+            "z_estimated": (p.get("speed_ktas_estimated", p["speed_ktas"]) - tv)
+            / p.get("speed_ktas_stderr_estimated", p["speed_ktas_stderr"]), "adequate": verdict.adequate, "failed": failed,
             "advice": verdict.warning(), "converged": bool(ident.result.converged),
             "largest_considered": [c["name"] for c in p.get("variance", {}).get("largest_considered", [])[:3]],
             "seconds": time.perf_counter() - t0,
-            **({f"{element}_estimate": float(ident.result[element].value)} if freed and element else {})}
+            **({f"{element}_estimate": float(ident.result[element].value),
+                f"{element}_stderr": float(ident.result[element].stderr),
+                f"{element}_covered": bool(abs(ident.result[element].value - timing[element])
+                                           <= 1.959964 * ident.result[element].stderr)}
+               if freed and element else {})}
 
 
 def main(argv=None) -> int:
@@ -168,9 +176,22 @@ def main(argv=None) -> int:
               f"{sum(not r['adequate'] for r in tr) / len(tr):.2f}, median width {np.median([r['width_kt'] for r in tr]):.3f} kt "
               f"= {np.median([r['width_kt'] for r in tr]) / np.median([r['width_estimated_kt'] for r in tr]):.1f}x the "
               "estimated-only (pre-issue-14) width")
+        z = np.array([r["z"] for r in tr])
+        ze = np.array([r["z_estimated"] for r in tr])
+        print(f"true model: BFF error / stated stderr: rms {np.sqrt(np.mean(z ** 2)):.2f} (mean {z.mean():+.2f}; "
+              f"estimated-only: rms {np.sqrt(np.mean(ze ** 2)):.2f}, mean {ze.mean():+.2f}; 1 if the stated "
+              "stderr is the spread over campaigns, less if the interval is conservative)")
     fr = [r for r in rows if r["freed"]]
     if fr:
         print(f"element freed: coverage {sum(r['covered'] for r in fr) / len(fr):.2f} ({len(fr)} runs)")
+        for case in dict.fromkeys(r["case"] for r in fr):
+            el = CASES[case][2]
+            rs = [r for r in fr if r["case"] == case]
+            est = [r[el + "_estimate"] for r in rs]
+            sd = f"sd over runs {np.std(est, ddof=1):.2g}, " if len(rs) > 1 else ""
+            print(f"  {el}: its own 95 % interval covers {CASES[case][0][el]:g} in "
+                  f"{sum(r[el + '_covered'] for r in rs)}/{len(rs)}, converged {sum(r['converged'] for r in rs)}/{len(rs)}, "
+                  f"mean {np.mean(est):.4g} ({sd}median stated se {np.median([r[el + '_stderr'] for r in rs]):.2g})")
     print(f"considered parameters: {args.consider_mode}")
     print(f"elapsed_s: {time.perf_counter() - t0:.0f}")
     if args.json:

@@ -65,6 +65,11 @@ def format_envelope(res: EnvelopeResult) -> str:
             lines.append(f"  {s.k:>2}  {p['speed_ktas']:9.3f} {f'[{lo:.3f}, {hi:.3f}]':>20} "
                          f"{p['frequency_radps']:7.3f} {f'[{wl:.2f}, {wh:.2f}]':>16} {cl}{extra}"
                          + ("  [!] model inadequate" if s.adequate is False else ""))
+        last = next((s.points[g] for s in reversed(res.steps) if s.points.get(g) is not None), None)
+        if cons and last is not None and last.get("variance", {}).get("if_known"):
+            from ffad_opt.flutter.narrowing import if_known_line
+
+            lines.append("      " + if_known_line(last))
         d = res.default.get(g)
         lines.append(f"      default model ({res.vehicle}): "
                      + (f"{d['speed_ktas']:.3f} KTAS, {d['frequency_radps']:.3f} rad/s" if d else "none in range"))

@@ -16,7 +16,9 @@ length and time step share one compiled filter record.
 The relaxation and the ``diag(K C) <= 1`` safeguard are the single-record method's (the
 object :class:`~.relaxation.Relaxation`: ``relax``, ``restore``, ``step_constraint``),
 applied to the stacked rows of all segments: ``diag(K_s C_s) <= 1`` for every segment ``s``;
-the ``F`` compensation after an ``R`` update uses the mean over the segments of ``c_ij^2``.
+the ``F`` compensation after an ``R`` update uses the mean over the segments of ``c_ij^2``
+(when those give no filter for the new ``R``, :func:`~.relaxation.compensation_weights` of
+that RMS ``C`` and the first segment's ``A``).
 """
 from __future__ import annotations
 
@@ -175,7 +177,8 @@ class SegmentedFilterProblem(RelaxationHooks):
     def _stack(self, gains) -> FilterGain:
         """One :class:`FilterGain` standing for all segments: ``KC`` / ``gradKC`` stacked
         (rows of segment after segment, ``gradKC`` in global columns); ``C`` the RMS over
-        the segments (the ``F`` compensation uses ``c_ij^2``); ``K``, ``P``, ``A`` of the first."""
+        the segments (the ``F`` compensation uses ``c_ij^2``); ``K``, ``P``, ``A`` of the first (the
+        compensation's ``C A^k`` of a state no output measures)."""
         KC = np.concatenate([g.KC for g in gains])
         grad = None
         if all(g.gradKC is not None for g in gains):
@@ -209,7 +212,8 @@ def segmented_filter_problem(base, noise: Mapping[str, float] | None = None,
     estimated initial states, substeps, compilation), the same process-noise entries in every
     segment (``noise``: start values; default :func:`~.setup.default_noise` of the
     stacked data), one filter record per distinct segment shape, and the bounds of ``base``
-    for the per-segment initial states."""
+    for the common parameters (its segments' problems do not carry them) and the per-segment
+    initial states."""
     segs = base.segments
     if len(getattr(base, "segments", ())) and any(len(getattr(s, "bias_idx", ())) for s in segs):
         raise IdentificationError("method fem does not estimate output biases; remove them "
@@ -229,6 +233,10 @@ def segmented_filter_problem(base, noise: Mapping[str, float] | None = None,
     kinds = list(first.kinds[:n_c])
     lower = list(first.lower[:n_c])
     upper = list(first.upper[:n_c])
+    # the common parameters' bounds are those of ``base`` (its segments' problems have none)
+    common = {nm: (lo, hi) for nm, lo, hi in zip(base.names, base.lower, base.upper)}
+    for k, nm in enumerate(names[:len(first.p_idx)]):
+        lower[k], upper[k] = common[nm]
     columns = []
     for p, seg, sn, bcols in zip(parts, segs, base.segment_names, base.columns):
         if p.names[:n_c] != first.names[:n_c]:
