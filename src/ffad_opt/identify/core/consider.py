@@ -219,14 +219,14 @@ def observed_d(point, ic: Sequence[int], sd) -> tuple[np.ndarray, list] | None:
     """``(D, rows)``: ``D = -H_tt^-1 H_tc`` at the point ``point`` (a
     :class:`~.information.LinearisationPoint` of the problem with the considered quantities
     ``ic`` free too, at the estimate) with ``H`` the observed Hessian of the concentrated cost
-    (:func:`~.prior_update.observed_hessian`: central differences of the exact gradient, steps
-    :data:`~.prior_update.HESSIAN_STEP` standard deviations of ``M + P^-1``, ``P`` the priors
+    (:func:`~.information.observed_hessian`: central differences of the exact gradient, steps
+    :data:`~.information.HESSIAN_STEP` standard deviations of ``M + P^-1``, ``P`` the priors
     ``sd``; plus :func:`~.information.concentration_term`, since the estimate made again
     re-estimates the noise variances: output error directly, filter error by its relaxation to
     ``R = cov(innovations)``); ``rows`` the quantities of ``D``'s rows (the estimated ones but
     those held at a bound the cost pushes beyond: held there by the estimate made again too).
     None when a perturbed point cannot be run or ``H_tt`` is not positive definite."""
-    from .prior_update import HESSIAN_STEP, observed_hessian
+    from .information import HESSIAN_STEP, observed_hessian
 
     n = len(point.theta)
     ic = list(ic)

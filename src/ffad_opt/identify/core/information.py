@@ -2,15 +2,17 @@
 by name: output error's ``sum S' W R^-1 S`` or filter error's innovation form.  Used by the
 consider covariance (:mod:`.consider`), the prior update (:mod:`.prior_update`) and by an FFAD
 identification asked for its information at a point
-(:func:`ffad_opt.identify.models.aeroelastic.problem.identify_ffad_logs` ``information_at``)."""
+(:func:`ffad_opt.identify.models.aeroelastic.problem.identify_ffad_logs` ``information_at``);
+the observed Hessian of the (prior-weighted, concentrated) cost there (:func:`observed_hessian`)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Callable, Mapping
+from typing import Callable, Mapping, Sequence
 
 import numpy as np
 
-__all__ = ["LinearisationPoint", "linearisation_point", "information_matrix", "concentration_term"]
+__all__ = ["LinearisationPoint", "linearisation_point", "information_matrix", "concentration_term", "HESSIAN_STEP",
+           "observed_hessian", "evaluate_point"]
 
 
 @dataclass(frozen=True)
@@ -156,3 +158,65 @@ def _missing(theta, names):
     bad = [n for n, v in zip(names, theta) if not np.isfinite(v)]
     if bad:
         raise IdentificationError(f"information matrix: no value for {', '.join(bad)}")
+
+
+HESSIAN_STEP = 1e-3
+"""Central-difference step of the observed Hessian, in posterior standard deviations: the
+gradient is far from linear over a tenth of one (calm seed-1 campaign: the omega2 column of the
+prior response 15 % off at 0.1, 0.2 % at 0.01, 0.002 % at 0.001 against re-solved estimates)."""
+
+
+def evaluate_point(point, theta):
+    """``point.information(theta)`` or None when the model cannot be run there (no stabilising
+    filter gain, non-finite outputs)."""
+    from ffad_opt.errors import IdentificationError
+
+    try:
+        with np.errstate(all="ignore"):
+            out = point.information(theta)
+    except IdentificationError:
+        return None
+    return out if np.all(np.isfinite(out[0])) and np.all(np.isfinite(out[1])) else None
+
+
+def observed_hessian(point, theta, G, pinv, step, held, lower, upper, concentrated: bool = False,
+                     columns: Sequence[int] | None = None, output_weights=None) -> np.ndarray | None:
+    """The Hessian of the prior-weighted concentrated cost at ``theta``: central differences of
+    the exact gradient ``G`` (``-dG/dtheta``; one-sided next to a bound; steps ``step``,
+    :data:`HESSIAN_STEP` posterior sd), symmetrised, plus (``concentrated``: the noise variances estimated
+    with the parameters) the outer-product term (:func:`concentration_term` with
+    the ``output_weights``, default 1: the update weighs the data by their noise alone) and
+    ``diag(pinv)``; None when a perturbed point cannot be run.  ``columns``: difference only
+    these quantities (2 runs each); the other columns are the differenced ones' rows (the
+    Hessian is symmetric), zero where neither is differenced."""
+    n = len(theta)
+    H = np.zeros((n, n))
+    done = np.zeros(n, bool)
+    for j in (range(n) if columns is None else columns):
+        done[j] = True
+        if held[j]:
+            H[j, j] = 1.0
+            continue
+        h = float(step[j])
+        up, dn = theta.copy(), theta.copy()
+        up[j] = min(theta[j] + h, upper[j])
+        dn[j] = max(theta[j] - h, lower[j])
+        if up[j] - dn[j] <= 0:
+            return None
+        a, b = evaluate_point(point, up), evaluate_point(point, dn)
+        if a is None or b is None:
+            return None
+        H[:, j] = -(a[1] - b[1]) / (up[j] - dn[j])
+    # the noise variances are re-estimated at the result (the rounds of update_considered): the
+    # cost is the concentrated one, whose Hessian has the outer-product term too
+    _, _, E, dY = point.information(theta)
+    ow = np.ones(E.shape[1]) if output_weights is None else np.asarray(output_weights, float)
+    C = concentration_term(E, dY, ow) if concentrated else np.zeros((n, n))
+    keep = ~np.asarray(held, bool)
+    C[~keep, :] = 0.0
+    C[:, ~keep] = 0.0
+    if columns is None:
+        H = 0.5 * (H + H.T) + C + np.diag(pinv)
+    else:   # both differenced: the mean; one: its value (the other entry is 0)
+        H = np.where(np.outer(done, done), 0.5 * (H + H.T), H + H.T) + C + np.diag(pinv)
+    return H

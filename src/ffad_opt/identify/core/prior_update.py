@@ -34,6 +34,8 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
+from .information import HESSIAN_STEP, evaluate_point, observed_hessian  # noqa: F401 (HESSIAN_STEP: documented here too)
+
 __all__ = ["PriorFit", "PriorUpdate", "gauss_newton_with_priors", "update_considered"]
 
 MAX_ITER = 40
@@ -43,12 +45,6 @@ posterior sd off)."""
 
 TOL = 1e-4
 """Convergence: every step below this many posterior standard deviations."""
-
-HESSIAN_STEP = 1e-3
-"""Central-difference step of the observed Hessian, in posterior standard deviations: the
-gradient is far from linear over a tenth of one (calm seed-1 campaign: the omega2 column of the
-prior response 15 % off at 0.1, 0.2 % at 0.01, 0.002 % at 0.001 against re-solved estimates)."""
-
 
 @dataclass(frozen=True)
 class PriorFit:
@@ -99,69 +95,11 @@ def _cost(E, w, theta, prior_index, prior_mean, prior_sd) -> float:
     return 0.5 * float(np.sum(E * E * w[None, :])) + 0.5 * float(d @ d)
 
 
-def _evaluate(point, theta):
-    """``point.information(theta)`` or None when the model cannot be run there (no stabilising
-    filter gain, non-finite outputs)."""
-    from ffad_opt.errors import IdentificationError
-
-    try:
-        with np.errstate(all="ignore"):
-            out = point.information(theta)
-    except IdentificationError:
-        return None
-    return out if np.all(np.isfinite(out[0])) and np.all(np.isfinite(out[1])) else None
-
-
 def _singular():
     from ffad_opt.errors import IdentificationError
 
     return IdentificationError("update of the considered parameters: the joint information matrix is singular (a "
                                "free quantity the data do not determine); --no-consider or --consider-mode fixed")
-
-
-def observed_hessian(point, theta, G, pinv, step, held, lower, upper, concentrated: bool = False,
-                     columns: Sequence[int] | None = None, output_weights=None) -> np.ndarray | None:
-    """The Hessian of the prior-weighted concentrated cost at ``theta``: central differences of
-    the exact gradient ``G`` (``-dG/dtheta``; one-sided next to a bound; steps ``step``,
-    :data:`HESSIAN_STEP` posterior sd), symmetrised, plus (``concentrated``: the noise variances estimated
-    with the parameters) the outer-product term (:func:`~.information.concentration_term` with
-    the ``output_weights``, default 1: the update weighs the data by their noise alone) and
-    ``diag(pinv)``; None when a perturbed point cannot be run.  ``columns``: difference only
-    these quantities (2 runs each); the other columns are the differenced ones' rows (the
-    Hessian is symmetric), zero where neither is differenced."""
-    from .information import concentration_term
-
-    n = len(theta)
-    H = np.zeros((n, n))
-    done = np.zeros(n, bool)
-    for j in (range(n) if columns is None else columns):
-        done[j] = True
-        if held[j]:
-            H[j, j] = 1.0
-            continue
-        h = float(step[j])
-        up, dn = theta.copy(), theta.copy()
-        up[j] = min(theta[j] + h, upper[j])
-        dn[j] = max(theta[j] - h, lower[j])
-        if up[j] - dn[j] <= 0:
-            return None
-        a, b = _evaluate(point, up), _evaluate(point, dn)
-        if a is None or b is None:
-            return None
-        H[:, j] = -(a[1] - b[1]) / (up[j] - dn[j])
-    # the noise variances are re-estimated at the result (the rounds of update_considered): the
-    # cost is the concentrated one, whose Hessian has the outer-product term too
-    _, _, E, dY = point.information(theta)
-    ow = np.ones(E.shape[1]) if output_weights is None else np.asarray(output_weights, float)
-    C = concentration_term(E, dY, ow) if concentrated else np.zeros((n, n))
-    keep = ~np.asarray(held, bool)
-    C[~keep, :] = 0.0
-    C[:, ~keep] = 0.0
-    if columns is None:
-        H = 0.5 * (H + H.T) + C + np.diag(pinv)
-    else:   # both differenced: the mean; one: its value (the other entry is 0)
-        H = np.where(np.outer(done, done), 0.5 * (H + H.T), H + H.T) + C + np.diag(pinv)
-    return H
 
 
 def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequence[float],
@@ -194,7 +132,7 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
     mean = theta[idx].copy() if prior_mean is None else np.asarray(prior_mean, float)
     pinv = np.zeros(n)
     pinv[idx] = 1.0 / sd ** 2
-    ev = _evaluate(point, theta)
+    ev = evaluate_point(point, theta)
     J = np.inf if ev is None else _cost(ev[2], point.w, theta, idx, mean, sd)
     if not np.isfinite(J):
         from ffad_opt.errors import IdentificationError
@@ -225,7 +163,7 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
         lam, accepted = 1.0, False
         for _ in range(9):
             trial = np.clip(theta + lam * d, lower, upper)
-            ev = _evaluate(point, trial)
+            ev = evaluate_point(point, trial)
             Jt = np.inf if ev is None else _cost(ev[2], point.w, trial, idx, mean, sd)
             if Jt <= J + 1e-12 * abs(J):
                 theta, (M, G, E, dY), J, accepted = trial, ev, Jt, True
