@@ -47,7 +47,8 @@ import scipy.linalg as sla
 
 from ffad_opt.errors import IdentificationError
 
-__all__ = ["NoDiscreteGainError", "DiscreteGain", "van_loan", "discrete_gain", "discrete_gain_derivatives"]
+__all__ = ["NoDiscreteGainError", "DiscreteGain", "van_loan", "discrete_gain", "discrete_gain_derivatives",
+           "pooled_discrete_gains", "pooled_gain_derivatives"]
 
 _NEWTON_ITER = 30          # Newton steps on the measurement-noise variances (1)
 _NEWTON_TOL = 1e-11        # |rv + diag(C P C') - r| / r
@@ -210,6 +211,17 @@ def discrete_gain_derivatives(g: DiscreteGain, C, dA, dC, dQ, dt: float) -> np.n
     """Exact ``dK/dtheta_j`` (``(m, nx, ny)``) with the innovation variances held; ``dA``,
     ``dC``, ``dQ`` ``(m, ...)`` the derivatives of ``A``, ``C``, ``Q = F F'``."""
     C = np.asarray(C, float)
+    dC = np.asarray(dC, float)
+    dP, q = _fixed_noise_parts(g, C, dA, dC, dQ, dt)
+    drv = -np.linalg.solve(g.J, q.T).T                                         # (m, ny)
+    return _gain_from(g, C, dC, dP, drv)
+
+
+def _fixed_noise_parts(g: DiscreteGain, C, dA, dC, dQ, dt: float):
+    """``(dP, q)``: ``dP/dtheta_j`` at fixed measurement-noise variances (the Stein equation
+    of the module docstring) and ``q_j = diag(dC P C' + C P dC' + C dP C')``, the change of the
+    model's innovation variances at fixed ``rv`` (what (1) differentiated balances by ``drv``)."""
+    C = np.asarray(C, float)
     dA = np.asarray(dA, float)
     dC = np.asarray(dC, float)
     dQ = np.asarray(dQ, float)
@@ -237,13 +249,104 @@ def discrete_gain_derivatives(g: DiscreteGain, C, dA, dC, dQ, dt: float) -> np.n
     # (1) differentiated: J drv = -diag(dC P C' + C P dC' + C dP C')
     CPdC = C[None] @ P[None] @ np.transpose(dC, (0, 2, 1))
     q = np.einsum("mii->mi", CPdC + np.transpose(CPdC, (0, 2, 1)) + C[None] @ dP @ C.T[None])
-    drv = -np.linalg.solve(g.J, q.T).T                                         # (m, ny)
+    return dP, q
+
+
+def _gain_from(g: DiscreteGain, C, dC, dP, drv) -> np.ndarray:
+    """``dK/dtheta_j`` from ``dP`` at fixed noise and the noise variances' change ``drv``."""
+    P, K = g.P, g.K
     dP = dP + np.einsum("mi,iab->mab", drv, g.dP_drv)
     dS = (dC @ (P @ C.T)[None] + C[None] @ dP @ C.T[None] + (C @ P)[None] @ np.transpose(dC, (0, 2, 1))
           + drv[:, :, None] * np.eye(len(drv[0]))[None])
     num = dP @ C.T[None] + P[None] @ np.transpose(dC, (0, 2, 1)) - K[None] @ dS
     return np.linalg.solve(g.S[None], np.transpose(num, (0, 2, 1))).transpose(0, 2, 1)
 
+
+def pooled_discrete_gains(systems, r, weights) -> list[DiscreteGain]:
+    """The sampled filters of several records with **one** measurement-noise variance ``rv``
+    (the same sensors on every record) whose pooled innovation variances are ``r``:
+
+        sum_s w_s diag(S_s(rv)) = r,     S_s = C_s P_s(rv) C_s' + diag(rv)                (2)
+
+    ``systems``: ``(A, C, Q, dt)`` per record; ``weights`` ``w_s`` (sum 1: the records' shares
+    of the samples).  Each record gets its own Kalman gain ``K_s = P_s C_s' S_s^-1``.  Holding
+    one innovation variance ``r`` for records flown at different speeds (each record solving
+    (1) for its own ``rv``) gives every record but an average one the wrong measurement noise
+    and so a wrong gain: a record whose gust response is larger than the average one gets too
+    small an ``rv`` (docs/identification.md, "several logs").  Newton on (2) as in
+    :func:`discrete_gain`, Jacobian ``sum_s w_s J_s``; each returned gain carries that pooled
+    Jacobian as its ``J``."""
+    r = np.asarray(r, float)
+    r = np.diag(r).copy() if r.ndim == 2 else r.ravel()
+    w = np.asarray(weights, float)
+    pre = []
+    for A, C, Q, dt in systems:
+        A = np.asarray(A, float)
+        C = np.asarray(C, float)
+        Q = 0.5 * (np.asarray(Q, float) + np.asarray(Q, float).T)
+        Phi, Qd, E, G = van_loan(A, Q, dt)
+        pre.append((C, Phi, Qd, E, G))
+    rv, Ps = r.copy(), [None] * len(pre)
+    best = None
+    for _ in range(_NEWTON_ITER):
+        parts = []
+        h = -r.copy()
+        J = np.zeros((len(r), len(r)))
+        for s, (C, Phi, Qd, E, G) in enumerate(pre):
+            P, S, K, Acl, st = _dare(Phi, C, Qd, rv, Ps[s])
+            Ps[s] = P
+            PK = Phi @ K
+            dP_drv = st.solve(np.einsum("ai,bi->iab", PK, PK))
+            parts.append((P, S, K, Acl, st, dP_drv))
+            h += w[s] * np.diag(S)
+            J += w[s] * (np.eye(len(r)) + np.einsum("ja,iab,jb->ji", C, dP_drv, C))
+        err = float(np.max(np.abs(h) / r))
+        if err <= _NEWTON_TOL:
+            break
+        if best is not None and err <= _NEWTON_FLOOR and err > 0.5 * best[0]:
+            break
+        if best is None or err < best[0]:
+            best = (err, rv, parts, J)
+        step = np.linalg.solve(J, h)
+        t = 1.0
+        while np.any(rv - t * step <= 0):
+            t *= 0.5
+            if t < 1e-6:
+                raise NoDiscreteGainError(
+                    "the innovation variances R are below what the process noise alone gives "
+                    "(no positive measurement noise): F too large for this R")
+        rv = rv - t * step
+    else:
+        if best is None or best[0] > _NEWTON_FLOOR:
+            raise NoDiscreteGainError("the measurement-noise variances of the sampled filters did not converge")
+        _, rv, parts, J = best
+    out = []
+    for (C, Phi, Qd, E, G), (P, S, K, Acl, st, dP_drv) in zip(pre, parts):
+        if st.rho >= 1.0 + 1e-9:
+            raise IdentificationError("the sampled filter is not stabilizing (Phi (I - K C) has an eigenvalue "
+                                      "outside the unit circle)")
+        out.append(DiscreteGain(P, K, Acl, rv, S, Phi, E, G, st, dP_drv, J))
+    return out
+
+
+def pooled_gain_derivatives(gains, systems, weights, n_common: int) -> list[np.ndarray]:
+    """``dK_s/dtheta`` of :func:`pooled_discrete_gains` with ``r`` held, per record in its own
+    columns: ``systems`` ``(C, dA, dC, dQ, dt)`` per record (``(m_s, ...)`` derivatives, the
+    first ``n_common`` columns the quantities every record shares, the others the record's
+    own, e.g. its initial state).  (2) differentiated: ``J drv = -sum_s w_s q_s`` for a common
+    column; a record's own column moves ``rv`` by ``-J^-1 w_s q_s`` (kept in that record's
+    gain; its small effect on the *other* records' gains through ``rv`` is left out: their
+    sensitivities have no column for it)."""
+    w = np.asarray(weights, float)
+    parts = [_fixed_noise_parts(g, C, dA, dC, dQ, dt) for g, (C, dA, dC, dQ, dt) in zip(gains, systems)]
+    J = gains[0].J
+    qc = sum(w[s] * q[:n_common] for s, (_, q) in enumerate(parts))
+    drv_c = -np.linalg.solve(J, qc.T).T if n_common else np.zeros((0, len(J)))
+    out = []
+    for s, (g, (C, dA, dC, dQ, dt), (dP, q)) in enumerate(zip(gains, systems, parts)):
+        own = -np.linalg.solve(J, (w[s] * q[n_common:]).T).T if len(q) > n_common else np.zeros((0, len(J)))
+        out.append(_gain_from(g, np.asarray(C, float), np.asarray(dC, float), dP, np.concatenate([drv_c, own])))
+    return out
 
 
 def _frechet_expm(G, dG) -> np.ndarray:

@@ -23,7 +23,7 @@ from ffad_opt.errors import InputError
 
 from .problem import (DERIVATIVES, NOISE_KIND, RICCATI_FORMS, FilterGain, FilterProblem,  # noqa: F401
                              all_noise_names, noise_name)
-from .segments import segmented_filter_problem
+from .segments import SEGMENT_NOISE, segmented_filter_problem
 from .setup import default_noise, fem_setup, filter_problem_from
 from ...core.model import OutputErrorModel
 
@@ -202,7 +202,7 @@ def noise_as_std(prob: FilterProblem, res):
 #: settings of the ``[fem]`` table besides the process-noise entries ``F11 = {start, free}``
 #: (``jit``: compile the filter recursion; default as the output-error simulator is compiled;
 #: ``riccati``: the steady-state gain's equation, :data:`~.problem.RICCATI_FORMS`)
-OPTION_KEYS = ("f_update_from", "constrain_kc", "derivatives", "fd_step", "jit", "riccati")
+OPTION_KEYS = ("f_update_from", "constrain_kc", "derivatives", "fd_step", "jit", "riccati", "segment_noise")
 
 
 def _parse_options(model: OutputErrorModel, options: Mapping):
@@ -229,11 +229,12 @@ def _parse_options(model: OutputErrorModel, options: Mapping):
            or (k in ("constrain_kc", "jit") and not isinstance(v, bool))
            or (k == "derivatives" and v not in DERIVATIVES)
            or (k == "riccati" and v not in RICCATI_FORMS)
+           or (k == "segment_noise" and v not in SEGMENT_NOISE)
            or (k == "fd_step" and (isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0))}
     if bad:
         raise InputError(f"[fem]: bad value(s) {bad}; f_update_from an integer, constrain_kc and jit true/false, "
                          f"derivatives one of {', '.join(DERIVATIVES)}, fd_step a positive number, "
-                         f"riccati one of {', '.join(RICCATI_FORMS)}")
+                         f"riccati one of {', '.join(RICCATI_FORMS)}, segment_noise one of {', '.join(SEGMENT_NOISE)}")
     return (noise or None), (noise_free if noise else None), settings
 
 
@@ -244,6 +245,7 @@ def fem_problem(base, options: Mapping | None = None):
     noise, noise_free, settings = _parse_options(base.model, options or {})
     if len(getattr(base, "segments", ())) > 1:   # several records: common F and R, gain per segment
         return segmented_filter_problem(base, noise, noise_free, **settings)
+    settings.pop("segment_noise", None)          # one record: nothing to share
     return filter_problem_from(base, noise, noise_free, **settings)
 
 

@@ -121,6 +121,10 @@ class FilterProblem(RelaxationHooks):
     eq_tol: float = 1e-8
     #: the steady-state gain's equation (:data:`RICCATI_FORMS`)
     riccati: str = "continuous-discrete"
+    #: the gains of several records with one measurement noise (``riccati = "discrete"``; set by
+    #: :class:`~.segments.SegmentedFilterProblem`): an object with ``steady_gain(part, theta, r)``
+    #: and ``derivatives(part, theta, r)``; None: this record's gain alone (``rv`` from ``R``)
+    pool: object = field(default=None, compare=False, repr=False)
     _state: dict = field(default_factory=dict, compare=False, repr=False)   # the host's caches
     #: the R relaxation and the diag(K C) <= 1 safeguard of this problem (its own state)
     relaxation: Relaxation = field(init=False, compare=False, repr=False)
@@ -225,6 +229,12 @@ class FilterProblem(RelaxationHooks):
             dC = np.concatenate([dCp, np.zeros((dC.shape[0], len(self.x0_idx)))], axis=1) + dCx @ J
         return A, C, dA, dC
 
+    def linearisation(self, theta):
+        """``(A, C, dA, dC, q)`` at ``theta``: :meth:`_lin` at its model parameters and initial
+        state, and the process-noise variances ``q``."""
+        p, q, x0 = self.split(np.asarray(theta, float))
+        return self._lin(p, x0) + (q,)
+
     def _steady_gain(self, theta, r):
         """``(A, C, dA, dC, SteadyGain, diag(K C))`` at ``theta`` for the variances ``r``; the
         last few are kept (the relaxation, the restoration and the line search ask for the
@@ -232,6 +242,8 @@ class FilterProblem(RelaxationHooks):
         key = (theta.tobytes(), r.tobytes())
         cache = self._state.setdefault("gains", {})
         got = cache.get(key)
+        if got is None and self.pool is not None:
+            return self.pool.steady_gain(self, theta, r)
         if got is None:
             p, q, x0 = self.split(theta)
             A, C, dA, dC = self._lin(p, x0)
@@ -251,9 +263,22 @@ class FilterProblem(RelaxationHooks):
         theta = np.asarray(theta, float)
         r = self.current_R() if R is None else np.asarray(R, float).ravel()
         A, C, dA, dC, g, KC = self._steady_gain(theta, r)
-        nx, ny = self.model.nx, len(self.outputs)
         if not derivatives:
             return FilterGain(g.K, g.P, A, C, None, KC, None)
+        dA_all, dC_all, dQ = self.derivative_inputs(dA, dC)
+        if self.pool is not None:
+            D = self.pool.derivatives(self, theta, r)
+        elif self.riccati == "discrete":
+            D = discrete_gain_derivatives(g, C, dA_all, dC_all, dQ, self.dt)
+        else:
+            D = gain_derivatives(g, C, np.diag(r), self.dt, dA_all, dC_all, dQ)
+        gradKC = (np.einsum("mij,ji->im", D, C) + np.einsum("ij,mji->im", g.K, dC_all))
+        return FilterGain(g.K, g.P, A, C, D, KC, gradKC)
+
+    def derivative_inputs(self, dA, dC):
+        """``(dA, dC, dQ)`` per column of ``theta`` (``(m, nx, nx)``, ``(m, ny, nx)``,
+        ``(m, nx, nx)``) from :meth:`_lin`'s ``vec`` columns and the process-noise entries."""
+        nx, ny = self.model.nx, len(self.outputs)
         n_p, n_f, m = len(self.p_idx), len(self.Q_idx), self.n_theta
         dA_all = np.zeros((m, nx, nx))
         dC_all = np.zeros((m, ny, nx))
@@ -263,12 +288,7 @@ class FilterProblem(RelaxationHooks):
         dC_all[cols] = dC.T.reshape(len(cols), nx, ny).transpose(0, 2, 1)
         for j, i in enumerate(self.Q_idx):
             dQ[n_p + j, i, i] = 1.0
-        if self.riccati == "discrete":
-            D = discrete_gain_derivatives(g, C, dA_all, dC_all, dQ, self.dt)
-        else:
-            D = gain_derivatives(g, C, np.diag(r), self.dt, dA_all, dC_all, dQ)
-        gradKC = (np.einsum("mij,ji->im", D, C) + np.einsum("ij,mji->im", g.K, dC_all))
-        return FilterGain(g.K, g.P, A, C, D, KC, gradKC)
+        return dA_all, dC_all, dQ
 
     # --- simulation --------------------------------------------------------------------
     def ensure_R(self, theta) -> None:
@@ -286,7 +306,10 @@ class FilterProblem(RelaxationHooks):
             self.relaxation.set_R(r)
 
     def _key(self, theta):
-        return (np.asarray(theta, float).tobytes(), self.current_R().tobytes())
+        key = (np.asarray(theta, float).tobytes(), self.current_R().tobytes())
+        if self.pool is not None and self.pool.theta is not None:   # the other segments move the gain too
+            key += (self.pool.theta.tobytes(),)
+        return key
 
     def simulate(self, theta) -> np.ndarray:
         """Predicted outputs ``y~_k`` (``Z - Y`` are the innovations) at ``theta``."""

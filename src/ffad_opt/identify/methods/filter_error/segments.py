@@ -9,6 +9,16 @@ point ``(x0, u_1)``, so records flown at different trim conditions each get thei
 one innovation covariance ``R`` (the cost is ``det R`` of the innovations of all segments).
 The filter is restarted at every segment's first sample; no recursion crosses a boundary.
 
+With the exactly sampled gain (``riccati = "discrete"``) the segments also share the
+**measurement noise** (``segment_noise = "sensor"``, the default; :class:`NoisePool`): one
+``rv`` for which the segments' model innovation variances, weighted by their samples, are
+``R`` (:func:`~.discrete_riccati.pooled_discrete_gains`), so each segment's gain is its own
+Kalman gain.  ``segment_noise = "innovation"`` is the former form: every segment solves for
+the ``rv`` that makes *its own* innovation variances ``R``, which gives a log flown where the
+gust response is larger than average (faster, nearer the flutter speed) too small a
+measurement noise and too large a gain, and biased the process noise and the second mode's
+damping low (docs/identification.md, "Several logs: one sensor noise").
+
 ``theta``: the common free model parameters, the free process-noise variances ``F_ii^2``,
 then per segment its estimated initial states ``x0_<state>[<segment>]``.  Segments of equal
 length and time step share one compiled filter record.
@@ -26,13 +36,80 @@ import numpy as np
 
 from ffad_opt.errors import IdentificationError
 
+from .discrete_riccati import pooled_discrete_gains, pooled_gain_derivatives
 from .problem import NOISE_KIND, FilterGain, FilterProblem, all_noise_names
 from .relaxation import Relaxation, RelaxationHooks
 from .setup import default_noise, filter_problem_from
 from ...core.oeproblem import names_error
 from ...core.segments import segment_name, stack_sensitivities
 
-__all__ = ["SegmentedFilterProblem", "segmented_filter_problem"]
+__all__ = ["SEGMENT_NOISE", "NoisePool", "SegmentedFilterProblem", "segmented_filter_problem"]
+
+#: what the segments of a several-record filter-error problem share besides ``R`` (module doc):
+#: ``"sensor"`` (one measurement noise, the default) or ``"innovation"`` (the former form)
+SEGMENT_NOISE = ("sensor", "innovation")
+
+
+class NoisePool:
+    """The gains of all segments with one measurement noise (:func:`pooled_discrete_gains`)
+    for the :class:`~.problem.FilterProblem` s of a :class:`SegmentedFilterProblem`: a part
+    asks for its gain at its local ``theta``; the other segments are taken at the global
+    ``theta`` last given to :meth:`at` (with the asking part's columns replaced by its own)."""
+
+    def __init__(self, parts, columns, n_common: int):
+        self.parts = tuple(parts)
+        self.columns = tuple(np.asarray(c, int) for c in columns)
+        self.n_common = int(n_common)
+        n = np.array([len(p.Z) for p in self.parts], float)
+        self.weights = n / n.sum()
+        self.theta = None
+        self._cache: dict = {}
+
+    def at(self, theta) -> None:
+        """The global ``theta`` the other segments are evaluated at."""
+        self.theta = np.asarray(theta, float).copy()
+
+    def _global(self, part, theta):
+        s = self.parts.index(part)
+        if self.theta is None:
+            raise IdentificationError("pooled filter gains: no global parameter vector set")
+        th = self.theta.copy()
+        th[self.columns[s]] = theta
+        return s, th
+
+    def _solve(self, th, r):
+        key = ("gain", th.tobytes(), np.asarray(r).tobytes())
+        got = self._cache.get(key)
+        if got is None:
+            lins = [p.linearisation(th[c]) for p, c in zip(self.parts, self.columns)]
+            gains = pooled_discrete_gains([(A, C, np.diag(q), p.dt) for (A, C, _, _, q), p in zip(lins, self.parts)],
+                                          r, self.weights)
+            got = [(A, C, dA, dC, g, np.einsum("ij,ji->i", g.K, C)) for (A, C, dA, dC, _), g in zip(lins, gains)]
+            if len(self._cache) >= 8:
+                self._cache.clear()
+            self._cache[key] = got
+        return got
+
+    def steady_gain(self, part, theta, r):
+        """``(A, C, dA, dC, DiscreteGain, diag(K C))`` of ``part`` at its local ``theta``."""
+        s, th = self._global(part, np.asarray(theta, float))
+        return self._solve(th, r)[s]
+
+    def derivatives(self, part, theta, r) -> np.ndarray:
+        """``dK/dtheta`` of ``part`` in its local columns, ``R`` held
+        (:func:`pooled_gain_derivatives`)."""
+        s, th = self._global(part, np.asarray(theta, float))
+        key = ("deriv", th.tobytes(), np.asarray(r).tobytes())
+        got = self._cache.get(key)
+        if got is None:
+            sol = self._solve(th, r)
+            systems = []
+            for p, (A, C, dA, dC, g, _) in zip(self.parts, sol):
+                dA_all, dC_all, dQ = p.derivative_inputs(dA, dC)
+                systems.append((C, dA_all, dC_all, dQ, p.dt))
+            got = pooled_gain_derivatives([e[4] for e in sol], systems, self.weights, self.n_common)
+            self._cache[key] = got
+        return got[s]
 
 
 class SegmentedFilterProblem(RelaxationHooks):
@@ -43,8 +120,10 @@ class SegmentedFilterProblem(RelaxationHooks):
     method = "fem"
 
     def __init__(self, parts: Sequence[FilterProblem], segment_names: Sequence[str], names, kinds,
-                 columns, lower, upper):
+                 columns, lower, upper, pool: NoisePool | None = None):
         self.parts = tuple(parts)
+        #: the segments' gains with one measurement noise (None: each its own, ``"innovation"``)
+        self.pool = pool
         self.segment_names = tuple(segment_names)
         self.names = tuple(names)
         self.kinds = tuple(kinds)
@@ -154,11 +233,15 @@ class SegmentedFilterProblem(RelaxationHooks):
 
     def simulate(self, theta) -> np.ndarray:
         self.ensure_R(theta)
+        if self.pool is not None:
+            self.pool.at(theta)
         return np.concatenate([p.simulate(self.local(theta, i)) for i, p in enumerate(self.parts)], axis=0)
 
     def simulate_sens(self, theta) -> tuple[np.ndarray, np.ndarray]:
         theta = np.asarray(theta, float)
         self.ensure_R(theta)
+        if self.pool is not None:
+            self.pool.at(theta)
         return stack_sensitivities(self.parts, self.local, theta, self.offsets, self.columns,
                                    len(self.outputs), self.n_theta)
 
@@ -189,27 +272,39 @@ class SegmentedFilterProblem(RelaxationHooks):
 
     def gain(self, theta, R: Sequence[float] | None = None, derivatives: bool = True) -> FilterGain:
         r = self.current_R() if R is None else np.asarray(R, float)
+        if self.pool is not None:
+            self.pool.at(theta)
         return self._stack([p.gain(self.local(theta, i), r, derivatives) for i, p in enumerate(self.parts)])
 
     def gains(self, theta) -> list[FilterGain]:
         """Each segment's gain at ``theta`` (current ``R``), without derivatives."""
+        if self.pool is not None:
+            self.pool.at(theta)
         return [p.gain(self.local(theta, i), self.current_R(), False) for i, p in enumerate(self.parts)]
 
     def gain_at(self, theta) -> FilterGain:
         """The stacked gains with derivatives of the sensitivity runs at ``theta``."""
+        if self.pool is not None:
+            self.pool.at(theta)
         self.simulate_sens(theta)  # cached per segment
         return self._stack([p.gain_at(self.local(theta, i)) for i, p in enumerate(self.parts)])
 
 
 def segmented_filter_problem(base, noise: Mapping[str, float] | None = None,
-                             noise_free: Sequence[str] | None = None, **settings) -> SegmentedFilterProblem:
+                             noise_free: Sequence[str] | None = None, segment_noise: str = "sensor",
+                             **settings) -> SegmentedFilterProblem:
     """The :class:`SegmentedFilterProblem` of the output-error problem ``base`` (a
     :class:`~ffad_opt.identify.core.segments.SegmentedProblem`): per segment :func:`~.setup.filter_problem_from`
     its :class:`~ffad_opt.identify.core.oeproblem.OEProblem` (same data, initial-state choice and equilibrium mode,
     estimated initial states, substeps, compilation), the same process-noise entries in every
     segment (``noise``: start values; default :func:`~.setup.default_noise` of the
     stacked data), one filter record per distinct segment shape, and the bounds of ``base``
-    for the per-segment initial states."""
+    for the per-segment initial states.  ``segment_noise`` (:data:`SEGMENT_NOISE`): with
+    ``riccati = "discrete"`` and several segments, ``"sensor"`` gives them one measurement
+    noise (:class:`NoisePool`; module doc)."""
+    if segment_noise not in SEGMENT_NOISE:
+        raise IdentificationError(f"[fem] segment_noise = {segment_noise!r}: choose "
+                                  f"{' or '.join(repr(v) for v in SEGMENT_NOISE)}")
     segs = base.segments
     if len(getattr(base, "segments", ())) and any(len(getattr(s, "bias_idx", ())) for s in segs):
         raise IdentificationError("method fem does not estimate output biases; remove them "
@@ -245,4 +340,9 @@ def segmented_filter_problem(base, noise: Mapping[str, float] | None = None,
             upper.append(base.upper[b])
         columns.append(cols)
     assert all(k != NOISE_KIND for k in kinds[n_c:])
-    return SegmentedFilterProblem(parts, base.segment_names, names, kinds, columns, lower, upper)
+    pool = None
+    if segment_noise == "sensor" and len(parts) > 1 and first.riccati == "discrete":
+        pool = NoisePool(parts, columns, n_c)
+        for p in parts:
+            object.__setattr__(p, "pool", pool)
+    return SegmentedFilterProblem(parts, base.segment_names, names, kinds, columns, lower, upper, pool)
