@@ -48,7 +48,7 @@ import scipy.linalg as sla
 from ffad_opt.errors import IdentificationError
 
 __all__ = ["NoDiscreteGainError", "DiscreteGain", "van_loan", "discrete_gain", "discrete_gain_derivatives",
-           "pooled_discrete_gains", "pooled_gain_derivatives"]
+           "pooled_discrete_gains", "pooled_gain_derivatives", "gain_noise_directions"]
 
 _NEWTON_ITER = 30          # Newton steps on the measurement-noise variances (1)
 _NEWTON_TOL = 1e-11        # |rv + diag(C P C') - r| / r
@@ -334,19 +334,29 @@ def pooled_gain_derivatives(gains, systems, weights, n_common: int) -> list[np.n
     columns: ``systems`` ``(C, dA, dC, dQ, dt)`` per record (``(m_s, ...)`` derivatives, the
     first ``n_common`` columns the quantities every record shares, the others the record's
     own, e.g. its initial state).  (2) differentiated: ``J drv = -sum_s w_s q_s`` for a common
-    column; a record's own column moves ``rv`` by ``-J^-1 w_s q_s`` (kept in that record's
-    gain; its small effect on the *other* records' gains through ``rv`` is left out: their
-    sensitivities have no column for it)."""
+    column; a record's own column moves ``rv`` by ``-J^-1 w_s q_s``, which moves every
+    record's gain: returned are the records' ``dK_s`` in their own columns and, per record,
+    ``drv`` of its own columns (``(m_s - n_common, ny)``), which with
+    :func:`gain_noise_directions` give the other records' gains along them."""
     w = np.asarray(weights, float)
     parts = [_fixed_noise_parts(g, C, dA, dC, dQ, dt) for g, (C, dA, dC, dQ, dt) in zip(gains, systems)]
     J = gains[0].J
     qc = sum(w[s] * q[:n_common] for s, (_, q) in enumerate(parts))
     drv_c = -np.linalg.solve(J, qc.T).T if n_common else np.zeros((0, len(J)))
-    out = []
+    out, owns = [], []
     for s, (g, (C, dA, dC, dQ, dt), (dP, q)) in enumerate(zip(gains, systems, parts)):
         own = -np.linalg.solve(J, (w[s] * q[n_common:]).T).T if len(q) > n_common else np.zeros((0, len(J)))
         out.append(_gain_from(g, np.asarray(C, float), np.asarray(dC, float), dP, np.concatenate([drv_c, own])))
-    return out
+        owns.append(own)
+    return out, owns
+
+
+def gain_noise_directions(g: DiscreteGain, C) -> np.ndarray:
+    """``dK/drv_i`` (``(ny, nx, ny)``): the gain's change with each measurement-noise
+    variance, the model held."""
+    C = np.asarray(C, float)
+    ny, n = C.shape
+    return _gain_from(g, C, np.zeros((ny, ny, n)), np.zeros((ny, n, n)), np.eye(ny))
 
 
 def _frechet_expm(G, dG) -> np.ndarray:

@@ -391,6 +391,29 @@ class FilterProblem(RelaxationHooks):
                 D[j] = (gp.K - g0.K) / h
         return Y, dY, FilterGain(g0.K, g0.P, g0.A, g0.C, D, g0.KC, gradKC)
 
+    def gain_sensitivities(self, theta, dK) -> np.ndarray:
+        """``dY`` (``(N, ny, k)``) along gain directions ``dK`` (``(k, nx, ny)``), the model and
+        the initial state held: the recursion's sensitivity to ``K`` alone (zero initial
+        sensitivity, the directions in the columns without a direct model-parameter term)."""
+        theta = np.asarray(theta, float)
+        dK = np.asarray(dK, float)
+        p, _, x0 = self.split(theta)
+        x0 = self.x0_used(p, x0)[0]
+        K = self.gain(theta, derivatives=False).K
+        slots = np.arange(len(self.p_idx), self.n_theta)
+        if not len(slots):
+            raise IdentificationError("gain sensitivities need a column without a direct model-parameter term")
+        out = np.empty((len(self.Z), len(self.outputs), len(dK)))
+        S0 = np.zeros((self.model.nx, self.n_theta))
+        for a in range(0, len(dK), len(slots)):
+            chunk = dK[a:a + len(slots)]
+            D = np.zeros((self.n_theta,) + K.shape)
+            D[slots[:len(chunk)]] = chunk
+            with np.errstate(all="ignore"):
+                _, dY = self.record.sensitivities(x0, S0, self.U, self.Z, p, K, D)
+            out[:, :, a:a + len(chunk)] = dY[:, :, slots[:len(chunk)]]
+        return out
+
     def gain_at(self, theta) -> FilterGain:
         """The gain with its derivatives at ``theta`` (current ``R``), that of the sensitivity
         run there (cached; run if needed)."""

@@ -36,7 +36,7 @@ import numpy as np
 
 from ffad_opt.errors import IdentificationError
 
-from .discrete_riccati import pooled_discrete_gains, pooled_gain_derivatives
+from .discrete_riccati import gain_noise_directions, pooled_discrete_gains, pooled_gain_derivatives
 from .problem import NOISE_KIND, FilterGain, FilterProblem, all_noise_names
 from .relaxation import Relaxation, RelaxationHooks
 from .setup import default_noise, filter_problem_from
@@ -109,7 +109,23 @@ class NoisePool:
                 systems.append((C, dA_all, dC_all, dQ, p.dt))
             got = pooled_gain_derivatives([e[4] for e in sol], systems, self.weights, self.n_common)
             self._cache[key] = got
-        return got[s]
+        return got[0][s]
+
+    def cross_terms(self, theta, r):
+        """What :meth:`derivatives` leaves to the host: per segment ``s`` the gain's change
+        with the measurement noise, ``dK_s/drv`` (``(ny, nx, ny)``), and ``drv`` of every
+        segment's own columns (``(m_s - n_common, ny)``): a segment's own quantity (its initial
+        state) moves the common ``rv`` and with it every other segment's gain."""
+        th = np.asarray(theta, float)
+        key = ("cross", th.tobytes(), np.asarray(r).tobytes())
+        got = self._cache.get(key)
+        if got is None:
+            sol = self._solve(th, r)
+            self.derivatives(self.parts[0], th[self.columns[0]], r)
+            owns = self._cache[("deriv", th.tobytes(), np.asarray(r).tobytes())][1]
+            got = ([gain_noise_directions(e[4], e[1]) for e in sol], owns)
+            self._cache[key] = got
+        return got
 
 
 class SegmentedFilterProblem(RelaxationHooks):
@@ -242,8 +258,47 @@ class SegmentedFilterProblem(RelaxationHooks):
         self.ensure_R(theta)
         if self.pool is not None:
             self.pool.at(theta)
-        return stack_sensitivities(self.parts, self.local, theta, self.offsets, self.columns,
-                                   len(self.outputs), self.n_theta)
+        Y, dY = stack_sensitivities(self.parts, self.local, theta, self.offsets, self.columns,
+                                    len(self.outputs), self.n_theta)
+        if self.pool is not None and np.all(np.isfinite(Y)):
+            self._add_cross_terms(theta, dY)
+        return Y, dY
+
+    def _own_columns(self, i: int) -> np.ndarray:
+        return self.columns[i][self.pool.n_common:]
+
+    def _add_cross_terms(self, theta, dY) -> None:
+        """With one measurement noise a segment's own quantities (its initial state) move the
+        other segments' gains through ``rv``: their output sensitivities in those columns
+        (exact: each segment's sensitivity to ``K`` along ``dK/drv_i``, times ``drv``; by
+        central differences of its run with ``derivatives = "forward"/"central"``)."""
+        if not any(len(self._own_columns(t)) for t in range(len(self.parts))):
+            return
+        r = self.current_R()
+        off = self.offsets
+        if self.derivatives == "exact":
+            dirs, owns = self.pool.cross_terms(theta, r)
+            for s, part in enumerate(self.parts):
+                dYr = part.gain_sensitivities(self.local(theta, s), dirs[s])        # (N_s, ny, ny_rv)
+                for t in range(len(self.parts)):
+                    if t != s and len(owns[t]):
+                        dY[off[s]:off[s + 1]][:, :, self._own_columns(t)] += dYr @ owns[t].T
+            return
+        for t in range(len(self.parts)):
+            for j in self._own_columns(t):
+                h = self.parts[t].fd_step * max(1.0, abs(theta[j]))
+                tp, tm = theta.copy(), theta.copy()
+                tp[j] += h
+                tm[j] -= h
+                for s, part in enumerate(self.parts):
+                    if s == t:
+                        continue
+                    self.pool.at(tp)
+                    yp = part.simulate(self.local(tp, s))
+                    self.pool.at(tm)
+                    ym = part.simulate(self.local(tm, s))
+                    dY[off[s]:off[s + 1]][:, :, j] += (yp - ym) / (2 * h)
+        self.pool.at(theta)
 
     def model_params(self, theta) -> dict[str, float]:
         return self.parts[0].model_params(self.local(theta, 0))
@@ -274,7 +329,8 @@ class SegmentedFilterProblem(RelaxationHooks):
         r = self.current_R() if R is None else np.asarray(R, float)
         if self.pool is not None:
             self.pool.at(theta)
-        return self._stack([p.gain(self.local(theta, i), r, derivatives) for i, p in enumerate(self.parts)])
+        g = self._stack([p.gain(self.local(theta, i), r, derivatives) for i, p in enumerate(self.parts)])
+        return self._cross_kc(theta, r, g) if derivatives else g
 
     def gains(self, theta) -> list[FilterGain]:
         """Each segment's gain at ``theta`` (current ``R``), without derivatives."""
@@ -287,7 +343,24 @@ class SegmentedFilterProblem(RelaxationHooks):
         if self.pool is not None:
             self.pool.at(theta)
         self.simulate_sens(theta)  # cached per segment
-        return self._stack([p.gain_at(self.local(theta, i)) for i, p in enumerate(self.parts)])
+        g = self._stack([p.gain_at(self.local(theta, i)) for i, p in enumerate(self.parts)])
+        return self._cross_kc(theta, self.current_R(), g)
+
+    def _cross_kc(self, theta, r, g: FilterGain) -> FilterGain:
+        """``g`` with the rows of ``d diag(K_s C_s)`` in the other segments' own columns
+        (through the common measurement noise, :meth:`_add_cross_terms`)."""
+        if self.pool is None or g.gradKC is None or self.derivatives != "exact":
+            return g
+        dirs, owns = self.pool.cross_terms(np.asarray(theta, float), np.asarray(r, float))
+        grad = g.gradKC.copy()
+        nx = self.model.nx
+        for s, part in enumerate(self.parts):
+            C = part.gain(self.local(theta, s), r, derivatives=False).C
+            dkc = np.einsum("kij,ji->ik", dirs[s], C)                  # d diag(K_s C_s) / drv_k
+            for t in range(len(self.parts)):
+                if t != s and len(owns[t]):
+                    grad[s * nx:(s + 1) * nx][:, self._own_columns(t)] += dkc @ owns[t].T
+        return FilterGain(g.K, g.P, g.A, g.C, g.D, g.KC, grad)
 
 
 def segmented_filter_problem(base, noise: Mapping[str, float] | None = None,
