@@ -256,13 +256,19 @@ class SegmentedFilterProblem(RelaxationHooks):
     def simulate_sens(self, theta) -> tuple[np.ndarray, np.ndarray]:
         theta = np.asarray(theta, float)
         self.ensure_R(theta)
-        if self.pool is not None:
-            self.pool.at(theta)
-        Y, dY = stack_sensitivities(self.parts, self.local, theta, self.offsets, self.columns,
-                                    len(self.outputs), self.n_theta)
-        if self.pool is not None and np.all(np.isfinite(Y)):
-            self._add_cross_terms(theta, dY)
-        return Y, dY
+        if self.pool is None:
+            return stack_sensitivities(self.parts, self.local, theta, self.offsets, self.columns,
+                                       len(self.outputs), self.n_theta)
+        self.pool.at(theta)
+        key = (theta.tobytes(), self.current_R().tobytes())
+        got = self._state.get("sens")
+        if got is None or got[0] != key:     # (the cross terms cost record runs: kept for this theta, R)
+            Y, dY = stack_sensitivities(self.parts, self.local, theta, self.offsets, self.columns,
+                                        len(self.outputs), self.n_theta)
+            if np.all(np.isfinite(Y)):
+                self._add_cross_terms(theta, dY)
+            got = self._state["sens"] = (key, Y, dY)
+        return got[1].copy(), got[2].copy()
 
     def _own_columns(self, i: int) -> np.ndarray:
         return self.columns[i][self.pool.n_common:]
