@@ -185,3 +185,48 @@ def test_ffad_gust_noise_unbiased_on_the_models_own_system(ffad):
         F[form] = fit["F12_12"]
     assert abs(F["sensor"].value - 1.0) < 3 * F["sensor"].stderr_corrected, F["sensor"]
     assert F["innovation"].value < 1.0 - 4 * F["innovation"].stderr_corrected, F["innovation"]
+
+
+def test_pooled_segments_kc_gradient_and_finite_difference_mode(tmp_path, ffad):
+    """Two 2 s logs (36, 43 kt): the stacked ``d diag(K_s C_s)/dtheta`` (the ``diag(K C) <= 1``
+    safeguard's rows) includes a log's initial state moving the other log's gain through the
+    common noise, and agrees with central differences of the gains; the book's finite-difference
+    sensitivities (``derivatives = "central"``) agree with the exact ones (cross terms by
+    differences of the other logs' runs) to 1e-5 (measured 4e-7)."""
+    from ffad_opt.campaign import CampaignSpec, simulate_campaign
+    from ffad_opt.flightlog import read_log
+    from ffad_opt.identify.methods.filter_error.segments import segmented_filter_problem
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
+
+    spec = CampaignSpec(seed=3, speeds_kt=(36.0, 43.0), duration_s=2.0)
+    paths = []
+    for kt, res in zip(spec.speeds_kt, simulate_campaign(spec)):
+        paths.append(tmp_path / f"c_{kt:g}kt.csv")
+        res.write(paths[-1])
+    ident = identify_ffad_logs([read_log(p) for p in paths], ffad.vehicle, free=("C_Q1_alpha", "zeta1", "omega1"),
+                               method="fem", max_iter=1, jit="off",
+                               outputs=("airspeed", "alpha", "q", "az", "accel_wing_fwd"))
+    R = np.array([0.09, 1.2e-5, 2.7e-5, 0.5, 0.4])
+    dY = {}
+    for d in ("exact", "central"):
+        prob = segmented_filter_problem(ident.problem, {"F12_12": 0.2}, riccati="discrete", derivatives=d)
+        prob.reset(R=R)
+        theta = prob.start_vector({"F12_12": 0.2, "x0_w_gn": 0.3})
+        dY[d] = prob.simulate_sens(theta)[1]
+        if d == "exact":
+            grad = prob.gain_at(theta).gradKC
+            j = prob.names.index("x0_w_gn[c_36kt]")
+            # h = 1e-4: the equilibrium initial state's solve rounds at ~1e-10, so smaller steps
+            # are rounding-bound (measured own/cross error 2e-7 / 6e-5 here, 3e-5 / 6e-3 at 1e-6)
+            h = 1e-4 * max(1.0, abs(theta[j]))
+            tp, tm = theta.copy(), theta.copy()
+            tp[j] += h
+            tm[j] -= h
+            fd = (prob.gain(tp, R, False).KC - prob.gain(tm, R, False).KC) / (2 * h)
+            nx = prob.model.nx
+            cross = np.max(np.abs(fd[nx:]))
+            assert cross > 0          # the 43 kt log's gain moves with the 36 kt log's x0
+            assert np.max(np.abs(grad[:nx, j] - fd[:nx])) < 1e-5 * np.max(np.abs(fd[:nx]))
+            assert np.max(np.abs(grad[nx:, j] - fd[nx:])) < 1e-3 * cross
+    scale = np.max(np.abs(dY["exact"]), axis=(0, 1)) + 1e-12
+    assert np.max(np.max(np.abs(dY["exact"] - dY["central"]), axis=(0, 1)) / scale) < 1e-5
