@@ -83,6 +83,24 @@ class DiscreteGain:
     J: np.ndarray           # (ny, ny)
 
 
+def _newton_done(err: float, best) -> bool:
+    """The measurement-noise Newton iteration has converged, or sits at the rounding floor of
+    ``P`` (a mode at the unit circle no noise drives: the error stops halving)."""
+    return err <= _NEWTON_TOL or (best is not None and err <= _NEWTON_FLOOR and err > 0.5 * best[0])
+
+
+def _positive_newton_step(rv, J, h):
+    """``rv - t J^-1 h`` with the largest ``t = 2^-k`` that keeps every variance positive."""
+    step = np.linalg.solve(J, h)
+    t = 1.0
+    while np.any(rv - t * step <= 0):
+        t *= 0.5
+        if t < 1e-6:
+            raise NoDiscreteGainError(
+                "the innovation variances R are below what the process noise alone gives "
+                "(no positive measurement noise): F too large for this R")
+    return rv - t * step
+
 def van_loan(A, Q, dt: float):
     """``(Phi, Qd, E, G)``: ``E = expm(G dt)`` of ``G = [[-A, Q], [0, A']]``, ``Phi = E22'``,
     ``Qd = Phi E12``."""
@@ -182,21 +200,11 @@ def discrete_gain(A, C, Q, r, dt: float) -> DiscreteGain:
         h = np.diag(S) - r                              # rv + diag(C P C') - r
         J = np.eye(len(r)) + np.einsum("ja,iab,jb->ji", C, dP_drv, C)
         err = float(np.max(np.abs(h) / r))
-        if err <= _NEWTON_TOL:
+        if _newton_done(err, best):
             break
-        if best is not None and err <= _NEWTON_FLOOR and err > 0.5 * best[0]:
-            break     # at the rounding floor of P (a mode at the unit circle no noise drives)
         if best is None or err < best[0]:
             best = (err, rv, P, S, K, Acl, st, dP_drv, J)
-        step = np.linalg.solve(J, h)
-        t = 1.0
-        while np.any(rv - t * step <= 0):
-            t *= 0.5
-            if t < 1e-6:
-                raise NoDiscreteGainError(
-                    "the innovation variances R are below what the process noise alone gives "
-                    "(no positive measurement noise): F too large for this R")
-        rv = rv - t * step
+        rv = _positive_newton_step(rv, J, h)
     else:
         if best is None or best[0] > _NEWTON_FLOOR:
             raise NoDiscreteGainError("the measurement-noise variances of the sampled filter did not converge")
@@ -301,21 +309,11 @@ def pooled_discrete_gains(systems, r, weights) -> list[DiscreteGain]:
             h += w[s] * np.diag(S)
             J += w[s] * (np.eye(len(r)) + np.einsum("ja,iab,jb->ji", C, dP_drv, C))
         err = float(np.max(np.abs(h) / r))
-        if err <= _NEWTON_TOL:
-            break
-        if best is not None and err <= _NEWTON_FLOOR and err > 0.5 * best[0]:
+        if _newton_done(err, best):
             break
         if best is None or err < best[0]:
             best = (err, rv, parts, J)
-        step = np.linalg.solve(J, h)
-        t = 1.0
-        while np.any(rv - t * step <= 0):
-            t *= 0.5
-            if t < 1e-6:
-                raise NoDiscreteGainError(
-                    "the innovation variances R are below what the process noise alone gives "
-                    "(no positive measurement noise): F too large for this R")
-        rv = rv - t * step
+        rv = _positive_newton_step(rv, J, h)
     else:
         if best is None or best[0] > _NEWTON_FLOOR:
             raise NoDiscreteGainError("the measurement-noise variances of the sampled filters did not converge")
