@@ -28,7 +28,7 @@ interval covers its true value and how often the fit converged.  Final line ``ho
 every run of every case, the fraction covered or flagged.
 
 Usage: python bench/model_form.py [--seeds 2] [--first-seed 1] [--cases true,servo,...] [--json OUT]
-[--consider-mode update|fixed]
+[--consider-mode update|fixed] [--freed-only]
 Default (2 seeds, 9 configurations, 18 campaigns) ~15 min on the 2 shared cores once the compile
 cache is warm (the first run compiles the filter libraries of the freed elements: a freed
 ``output_delay_s`` puts Pade states on every response channel, several minutes of C compile on
@@ -130,7 +130,9 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, metavar="OUT.json")
     ap.add_argument("--consider-mode", choices=("auto", "update", "fixed"), default="auto",
                     help="the considered parameters updated by the data, held fixed, or the tool's default (auto: "
-                         "fixed for these filter-error campaigns)")
+                         "update)")
+    ap.add_argument("--freed-only", action="store_true",
+                    help="only the configurations with the element freed (the timing cases)")
     args = ap.parse_args(argv)
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
     bad = [c for c in cases if c not in CASES]
@@ -138,7 +140,7 @@ def main(argv=None) -> int:
         print(f"model_form: error: unknown case(s) {', '.join(bad)} (valid: {', '.join(CASES)})" if bad
               else "model_form: error: --seeds must be at least 1", file=sys.stderr)
         return 2
-    configs = [(c, False) for c in cases] + [(c, True) for c in cases if CASES[c][2]]
+    configs = ([] if args.freed_only else [(c, False) for c in cases]) + [(c, True) for c in cases if CASES[c][2]]
     seeds = range(args.first_seed, args.first_seed + args.seeds)
     sims: dict = {}
     rows = []

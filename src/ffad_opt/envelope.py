@@ -664,20 +664,19 @@ CONSIDER_MODES = ("auto", "update", "fixed")
 ``"update"`` estimates them with the free ones, their priors as pseudo-measurements
 (:mod:`ffad_opt.identify.core.prior_update`); ``"fixed"`` holds them at the vehicle values and
 adds Schmidt's consider covariance (:mod:`ffad_opt.identify.core.consider`); ``"auto"`` (the
-default, :func:`resolve_consider_mode`) updates them for output error and holds them for
-filter error."""
+default, :func:`resolve_consider_mode`) updates them for every method (an update that fails or
+does not converge falls back to ``"fixed"`` with a warning)."""
 
 
 def resolve_consider_mode(mode: str, method: str | None) -> str:
     """``"update"`` or ``"fixed"`` for ``mode`` (:data:`CONSIDER_MODES`) and the
-    identification ``method``: ``"auto"`` updates for output error and holds the considered
-    parameters fixed for filter error, whose second-mode damping estimate is biased low on the
-    turbulent campaigns (-1.9 standard errors at 50 Hz with the accelerometers, docs/
-    flutter-prediction.md): the update would carry that bias into the flutter speed, the consider
-    covariance does not."""
-    if mode == "auto":
-        return "update" if (method or "oem") == "oem" else "fixed"
-    return mode
+    identification ``method``: ``"auto"`` updates for output error and for filter error.  (Until
+    issue 14's third session it held the considered parameters fixed for filter error, whose
+    second-mode damping was biased low on turbulent campaigns by one innovation variance for
+    logs flown at different speeds; with one sensor noise for the logs the update's intervals
+    cover the truth's BFF and BT speeds on 18 of 20 campaigns, docs/flutter-prediction.md.)"""
+    del method  # the same for every method now; kept so a method-dependent rule has its place
+    return "update" if mode == "auto" else mode
 
 
 def considered_effect(ident, logs, vehicle, free, considered, identify_options, simulators, mode: str = "auto"):
