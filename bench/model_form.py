@@ -130,7 +130,7 @@ def main(argv=None) -> int:
     ap.add_argument("--json", default=None, metavar="OUT.json")
     ap.add_argument("--consider-mode", choices=("auto", "update", "fixed"), default="auto",
                     help="the considered parameters updated by the data, held fixed, or the tool's default (auto: "
-                         "update)")
+                         "fixed for these filter-error campaigns)")
     ap.add_argument("--freed-only", action="store_true",
                     help="only the configurations with the element freed (the timing cases)")
     args = ap.parse_args(argv)

@@ -242,22 +242,20 @@ def test_update_of_a_calm_filter_error_fit_holds_the_gust_at_its_bound(wing_case
         assert abs(pu.values[j] - truth.params[c]) < 3 * post and abs(pu.start[j] - truth.params[c]) > 10 * post
 
 
-def test_auto_mode_updates_for_output_error_and_filter_error(wing_case):
-    """``auto`` (the default): the update for every method (it held the considered parameters
-    fixed for filter error while that method's second-mode damping was biased low on turbulent
-    campaigns; the one-sensor-noise fix removed it, docs/flutter-prediction.md); ``fixed`` is the
-    consider covariance."""
+def test_auto_mode_updates_for_output_error_and_holds_for_filter_error(wing_case):
+    """``auto`` (the default): the update for output error; for filter error the consider
+    covariance, because the update's prior part is not verified for filter error yet (its
+    Monte Carlo over the prior means, docs/flutter-prediction.md); ``update`` asks for it."""
     from ffad_opt.envelope import considered_effect, resolve_consider_mode
     from ffad_opt.identify.core.consider import ConsiderSensitivity, considered_names
     from ffad_opt.identify.core.prior_update import PriorUpdate
     from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
 
-    assert [resolve_consider_mode("auto", m) for m in ("oem", None, "fem")] == ["update", "update", "update"]
+    assert [resolve_consider_mode("auto", m) for m in ("oem", None, "fem")] == ["update", "update", "fixed"]
     assert resolve_consider_mode("update", "fem") == "update" and resolve_consider_mode("fixed", "oem") == "fixed"
     spec, truth, logs, base, sims, res = wing_case
     cons = considered_names(base, FREE)
     assert isinstance(considered_effect(res, logs, base, FREE, cons, {}, sims), PriorUpdate)
     fem = identify_ffad_logs(logs, base, free=FREE, simulators=sims, method="fem")
-    assert isinstance(considered_effect(fem, logs, base, FREE, cons, {"method": "fem"}, sims), PriorUpdate)
-    assert isinstance(considered_effect(fem, logs, base, FREE, cons, {"method": "fem"}, sims, "fixed"),
-                      ConsiderSensitivity)
+    assert isinstance(considered_effect(fem, logs, base, FREE, cons, {"method": "fem"}, sims), ConsiderSensitivity)
+    assert isinstance(considered_effect(fem, logs, base, FREE, cons, {"method": "fem"}, sims, "update"), PriorUpdate)

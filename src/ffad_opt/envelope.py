@@ -664,19 +664,22 @@ CONSIDER_MODES = ("auto", "update", "fixed")
 ``"update"`` estimates them with the free ones, their priors as pseudo-measurements
 (:mod:`ffad_opt.identify.core.prior_update`); ``"fixed"`` holds them at the vehicle values and
 adds Schmidt's consider covariance (:mod:`ffad_opt.identify.core.consider`); ``"auto"`` (the
-default, :func:`resolve_consider_mode`) updates them for every method (an update that fails or
-does not converge falls back to ``"fixed"`` with a warning)."""
+default, :func:`resolve_consider_mode`) updates them for output error and holds them for
+filter error."""
 
 
 def resolve_consider_mode(mode: str, method: str | None) -> str:
     """``"update"`` or ``"fixed"`` for ``mode`` (:data:`CONSIDER_MODES`) and the
-    identification ``method``: ``"auto"`` updates for output error and for filter error.  (Until
-    issue 14's third session it held the considered parameters fixed for filter error, whose
-    second-mode damping was biased low on turbulent campaigns by one innovation variance for
-    logs flown at different speeds; with one sensor noise for the logs the update's intervals
-    cover the truth's BFF and BT speeds on 18 of 20 campaigns, docs/flutter-prediction.md.)"""
-    del method  # the same for every method now; kept so a method-dependent rule has its place
-    return "update" if mode == "auto" else mode
+    identification ``method``: ``"auto"`` updates for output error and holds the considered
+    parameters fixed for filter error.  The filter error's second-mode damping bias that first
+    kept it fixed is gone (one sensor noise for the logs; the update's intervals cover 18 of 20
+    true-model campaigns, docs/flutter-prediction.md), but the update's prior part is not yet
+    verified for filter error: in the Monte Carlo over the prior means some updates do not
+    converge from vehicle values drawn far off, and some follow the linear response poorly
+    where the sampled filter cannot adopt the re-estimated noise covariance."""
+    if mode == "auto":
+        return "update" if (method or "oem") == "oem" else "fixed"
+    return mode
 
 
 def considered_effect(ident, logs, vehicle, free, considered, identify_options, simulators, mode: str = "auto"):

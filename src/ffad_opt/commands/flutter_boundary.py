@@ -61,7 +61,8 @@ def add_arguments(parser) -> None:
     ident.add_argument("--consider-mode", choices=("auto", "update", "fixed"), default=None,
                        help="with the ID file's prior_update (identify --consider): predict from the joint estimate "
                             "with the considered parameters updated by the data (update) or hold them fixed with "
-                            "Schmidt's consider covariance (fixed); auto (default): update")
+                            "Schmidt's consider covariance (fixed); auto (default): update for an output-error file, "
+                            "fixed for filter error")
     ident.add_argument("--accept-long-run", action="store_true",
                        help="run a Monte Carlo estimated above 1 h or 2 GB (refused otherwise)")
     ident.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo draws (default: 0)")
