@@ -183,7 +183,7 @@ def consider_sensitivity(ident, logs, vehicle, free: Sequence[str], considered: 
                     D, it, dr = _information_d(point_at(r_hat + dr), ic, sd)
                 factor = tuple(float(x) for x in (r_hat + dr) / r_hat)
             except IdentificationError:   # no filter at R* (not met on the FFAD campaigns): the tangent
-                D, it, factor = D0, it0, None
+                factor = None
             if factor is None or not np.all(np.isfinite(D)):
                 D, it, kind, factor = D0, it0, "gauss-newton", None
     vfree = tuple(f for f in free if f in vehicle.params)   # timing elements are not flutter parameters
@@ -226,13 +226,12 @@ def observed_d(point, ic: Sequence[int], sd) -> tuple[np.ndarray, list] | None:
     ``R = cov(innovations)``); ``rows`` the quantities of ``D``'s rows (the estimated ones but
     those held at a bound the cost pushes beyond: held there by the estimate made again too).
     None when a perturbed point cannot be run or ``H_tt`` is not positive definite."""
-    from .information import HESSIAN_STEP, observed_hessian
+    from .information import HESSIAN_STEP, held_at_bounds, observed_hessian
 
     n = len(point.theta)
     ic = list(ic)
     theta = np.asarray(point.theta, float)
-    lower = np.full(n, -np.inf) if point.lower is None else np.asarray(point.lower, float)
-    upper = np.full(n, np.inf) if point.upper is None else np.asarray(point.upper, float)
+    lower, upper = point.bounds()
     M, G, _, _ = point.information(theta)
     pinv = np.zeros(n)
     pinv[ic] = 1.0 / np.asarray(sd, float) ** 2
@@ -242,7 +241,7 @@ def observed_d(point, ic: Sequence[int], sd) -> tuple[np.ndarray, list] | None:
         return None
     cons = np.zeros(n, bool)
     cons[ic] = True
-    held = ~cons & (((theta <= lower) & (G < 0)) | ((theta >= upper) & (G > 0)))
+    held = ~cons & held_at_bounds(theta, G, lower, upper)
     rows = [i for i in range(n) if not cons[i]]
     # only the estimated quantities' columns are differenced: H_tc is their rows of c (symmetry)
     H = observed_hessian(point, theta, G, np.zeros(n), HESSIAN_STEP * step_sd, held, lower, upper,

@@ -12,7 +12,7 @@ from typing import Callable, Mapping, Sequence
 import numpy as np
 
 __all__ = ["LinearisationPoint", "linearisation_point", "information_matrix", "concentration_term", "HESSIAN_STEP",
-           "observed_hessian", "evaluate_point"]
+           "observed_hessian", "evaluate_point", "held_at_bounds"]
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,12 @@ class LinearisationPoint:
     #: error, whose weights are ``1 / r`` directly)
     relax: Callable | None = None
     current_r: Callable | None = None
+
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lower, upper)`` of ``theta`` as arrays (+-inf where the problem has none)."""
+        n = len(self.theta)
+        return (np.full(n, -np.inf) if self.lower is None else np.asarray(self.lower, float),
+                np.full(n, np.inf) if self.upper is None else np.asarray(self.upper, float))
 
     def information(self, theta=None):
         """``(M, G, E, dY)`` at ``theta`` (default: the point): ``M = sum S' W S``, the
@@ -164,6 +170,12 @@ HESSIAN_STEP = 1e-3
 """Central-difference step of the observed Hessian, in posterior standard deviations: the
 gradient is far from linear over a tenth of one (calm seed-1 campaign: the omega2 column of the
 prior response 15 % off at 0.1, 0.2 % at 0.01, 0.002 % at 0.001 against re-solved estimates)."""
+
+
+def held_at_bounds(theta, g, lower, upper) -> np.ndarray:
+    """The quantities at a bound that the cost's descent direction ``g`` (minus its gradient)
+    pushes beyond: held there by an active-set step."""
+    return ((theta <= lower) & (g < 0)) | ((theta >= upper) & (g > 0))
 
 
 def evaluate_point(point, theta):

@@ -34,7 +34,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .information import HESSIAN_STEP, evaluate_point, observed_hessian  # noqa: F401 (HESSIAN_STEP: documented here too)
+from .information import HESSIAN_STEP, evaluate_point, held_at_bounds, observed_hessian  # noqa: F401 (HESSIAN_STEP: documented here too)
 
 __all__ = ["PriorFit", "PriorUpdate", "gauss_newton_with_priors", "update_considered"]
 
@@ -126,8 +126,7 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
     idx = np.asarray(prior_index, int)
     sd = np.asarray(prior_sd, float)
     n = len(point.theta)
-    lower = np.full(n, -np.inf) if point.lower is None else np.asarray(point.lower, float)
-    upper = np.full(n, np.inf) if point.upper is None else np.asarray(point.upper, float)
+    lower, upper = point.bounds()
     theta = np.clip(np.array(point.theta, float), lower, upper)
     mean = theta[idx].copy() if prior_mean is None else np.asarray(prior_mean, float)
     pinv = np.zeros(n)
@@ -172,7 +171,7 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
         if not accepted:
             break   # no step lowers the cost: unconverged (said by the caller)
     g = gradient(theta, G)
-    held = ((theta <= lower) & (g < 0)) | ((theta >= upper) & (g > 0))
+    held = held_at_bounds(theta, g, lower, upper)
     A = M + np.diag(pinv)
     kind = "gauss-newton"
     if curvature == "observed":

@@ -83,24 +83,6 @@ class DiscreteGain:
     J: np.ndarray           # (ny, ny)
 
 
-def _newton_done(err: float, best) -> bool:
-    """The measurement-noise Newton iteration has converged, or sits at the rounding floor of
-    ``P`` (a mode at the unit circle no noise drives: the error stops halving)."""
-    return err <= _NEWTON_TOL or (best is not None and err <= _NEWTON_FLOOR and err > 0.5 * best[0])
-
-
-def _positive_newton_step(rv, J, h):
-    """``rv - t J^-1 h`` with the largest ``t = 2^-k`` that keeps every variance positive."""
-    step = np.linalg.solve(J, h)
-    t = 1.0
-    while np.any(rv - t * step <= 0):
-        t *= 0.5
-        if t < 1e-6:
-            raise NoDiscreteGainError(
-                "the innovation variances R are below what the process noise alone gives "
-                "(no positive measurement noise): F too large for this R")
-    return rv - t * step
-
 def van_loan(A, Q, dt: float):
     """``(Phi, Qd, E, G)``: ``E = expm(G dt)`` of ``G = [[-A, Q], [0, A']]``, ``Phi = E22'``,
     ``Qd = Phi E12``."""
@@ -184,35 +166,9 @@ def _dare(Phi, C, Qd, rv, P0=None):
 
 
 def discrete_gain(A, C, Q, r, dt: float) -> DiscreteGain:
-    """The sampled filter whose innovation variances are ``r`` (module docstring)."""
-    A = np.asarray(A, float)
-    C = np.asarray(C, float)
-    Q = 0.5 * (np.asarray(Q, float) + np.asarray(Q, float).T)
-    r = np.asarray(r, float)
-    r = np.diag(r).copy() if r.ndim == 2 else r.ravel()
-    Phi, Qd, E, G = van_loan(A, Q, dt)
-    rv, P = r.copy(), None
-    best = None
-    for _ in range(_NEWTON_ITER):
-        P, S, K, Acl, st = _dare(Phi, C, Qd, rv, P)
-        PK = Phi @ K
-        dP_drv = st.solve(np.einsum("ai,bi->iab", PK, PK))   # Phi K e_i e_i' K' Phi'
-        h = np.diag(S) - r                              # rv + diag(C P C') - r
-        J = np.eye(len(r)) + np.einsum("ja,iab,jb->ji", C, dP_drv, C)
-        err = float(np.max(np.abs(h) / r))
-        if _newton_done(err, best):
-            break
-        if best is None or err < best[0]:
-            best = (err, rv, P, S, K, Acl, st, dP_drv, J)
-        rv = _positive_newton_step(rv, J, h)
-    else:
-        if best is None or best[0] > _NEWTON_FLOOR:
-            raise NoDiscreteGainError("the measurement-noise variances of the sampled filter did not converge")
-        _, rv, P, S, K, Acl, st, dP_drv, J = best
-    if st.rho >= 1.0 + 1e-9:
-        raise IdentificationError("the sampled filter is not stabilizing (Phi (I - K C) has an eigenvalue "
-                                  "outside the unit circle)")
-    return DiscreteGain(P, K, Acl, rv, S, Phi, E, G, st, dP_drv, J)
+    """The sampled filter whose innovation variances are ``r`` (module docstring): the one
+    record of :func:`pooled_discrete_gains` (the same arithmetic, the same numbers)."""
+    return pooled_discrete_gains([(A, C, Q, dt)], r, [1.0])[0]
 
 
 def discrete_gain_derivatives(g: DiscreteGain, C, dA, dC, dQ, dt: float) -> np.ndarray:
@@ -309,14 +265,25 @@ def pooled_discrete_gains(systems, r, weights) -> list[DiscreteGain]:
             h += w[s] * np.diag(S)
             J += w[s] * (np.eye(len(r)) + np.einsum("ja,iab,jb->ji", C, dP_drv, C))
         err = float(np.max(np.abs(h) / r))
-        if _newton_done(err, best):
+        if err <= _NEWTON_TOL:
             break
+        if best is not None and err <= _NEWTON_FLOOR and err > 0.5 * best[0]:
+            break     # at the rounding floor of P (a mode at the unit circle no noise drives)
         if best is None or err < best[0]:
             best = (err, rv, parts, J)
-        rv = _positive_newton_step(rv, J, h)
+        step = np.linalg.solve(J, h)
+        t = 1.0
+        while np.any(rv - t * step <= 0):
+            t *= 0.5
+            if t < 1e-6:
+                raise NoDiscreteGainError(
+                    "the innovation variances R are below what the process noise alone gives "
+                    "(no positive measurement noise): F too large for this R")
+        rv = rv - t * step
     else:
         if best is None or best[0] > _NEWTON_FLOOR:
-            raise NoDiscreteGainError("the measurement-noise variances of the sampled filters did not converge")
+            raise NoDiscreteGainError("the measurement-noise variances of the sampled "
+                                      f"filter{'s' if len(pre) > 1 else ''} did not converge")
         _, rv, parts, J = best
     out = []
     for (C, Phi, Qd, E, G), (P, S, K, Acl, st, dP_drv) in zip(pre, parts):
