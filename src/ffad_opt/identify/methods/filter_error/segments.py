@@ -101,6 +101,11 @@ class NoisePool:
         """``dK/dtheta`` of ``part`` in its local columns, ``R`` held
         (:func:`pooled_gain_derivatives`)."""
         s, th = self._global(part, np.asarray(theta, float))
+        return self._derived(th, r)[0][s]
+
+    def _derived(self, th, r):
+        """:func:`pooled_gain_derivatives` at the global ``th``: every segment's ``dK_s`` in its
+        own columns and the ``drv`` of every segment's own columns (cached)."""
         key = ("deriv", th.tobytes(), np.asarray(r).tobytes())
         got = self._cache.get(key)
         if got is None:
@@ -111,7 +116,7 @@ class NoisePool:
                 systems.append((C, dA_all, dC_all, dQ, p.dt))
             got = pooled_gain_derivatives([e[4] for e in sol], systems, self.weights, self.n_common)
             self._cache[key] = got
-        return got[0][s]
+        return got
 
     def cross_terms(self, theta, r):
         """What :meth:`derivatives` leaves to the host: per segment ``s`` the gain's change
@@ -123,9 +128,7 @@ class NoisePool:
         got = self._cache.get(key)
         if got is None:
             sol = self._solve(th, r)
-            self.derivatives(self.parts[0], th[self.columns[0]], r)
-            owns = self._cache[("deriv", th.tobytes(), np.asarray(r).tobytes())][1]
-            got = ([gain_noise_directions(e[4], e[1]) for e in sol], owns)
+            got = ([gain_noise_directions(e[4], e[1]) for e in sol], self._derived(th, r)[1])
             self._cache[key] = got
         return got
 
