@@ -34,7 +34,7 @@ from typing import Mapping, Sequence
 
 import numpy as np
 
-from .information import HESSIAN_STEP, evaluate_point, held_at_bounds, observed_hessian  # noqa: F401 (HESSIAN_STEP: documented here too)
+from .information import HESSIAN_STEP, evaluate_point, held_at_bounds, observed_hessian
 
 __all__ = ["PriorFit", "PriorUpdate", "gauss_newton_with_priors", "update_considered"]
 
@@ -45,6 +45,7 @@ posterior sd off)."""
 
 TOL = 1e-4
 """Convergence: every step below this many posterior standard deviations."""
+
 
 @dataclass(frozen=True)
 class PriorFit:
