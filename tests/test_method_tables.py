@@ -20,6 +20,7 @@ pytestmark = pytest.mark.skipif(not HFB.exists(), reason="shared HFB-320 record 
 @pytest.mark.parametrize("table,entry,method,words", [
     ("fem", "bogus_key = 1", "fem", "[fem]: unknown key 'bogus_key'"),
     ("fem", "fd_step = -1.0", "fem", "[fem]: bad value(s)"),
+    ("fem", 'segment_noise = "bogus"', "fem", "'segment_noise': 'bogus'"),
     ("stabilized", "bogus2 = 3", "stabilized", "[stabilized]: unknown key(s) bogus2"),
 ])
 def test_method_table_error_names_the_file(tmp_path, capsys, monkeypatch, table, entry, method, words):
