@@ -207,7 +207,8 @@ def _update_mc(args, spec, logs, base, opts, sims, ident, cons, t0) -> int:
         L.append(float(gain @ (c - c0)))
         iters.append(uj.iterations)
         print(f"  draw {j + 1:>3}: V {V[-1]:.4f} kt (linear {p['speed_ktas'] + L[-1]:.4f}), update "
-              f"{uj.iterations} it, {'converged' if uj.converged else 'NOT converged'}", flush=True)
+              f"{uj.iterations} it, {'converged' if uj.converged else 'NOT converged'}"
+              + "".join(f"; {n}" for n in uj.notes), flush=True)
     V, L = np.array(V), np.array(L)
     ok = np.isfinite(V)
     V, L = V[ok], L[ok]

@@ -259,3 +259,72 @@ def test_auto_mode_updates_for_output_error_and_holds_for_filter_error(wing_case
     fem = identify_ffad_logs(logs, base, free=FREE, simulators=sims, method="fem")
     assert isinstance(considered_effect(fem, logs, base, FREE, cons, {"method": "fem"}, sims), ConsiderSensitivity)
     assert isinstance(considered_effect(fem, logs, base, FREE, cons, {"method": "fem"}, sims, "update"), PriorUpdate)
+
+
+def _overshooting_point():
+    """Two residuals ``e = (2.6 - a, -1.1 - a^2/2)``: the minimum of ``|e|^2 / 2`` is at
+    ``a = 1`` exactly (gradient ``(2.6 - a) + a (-1.1 - a^2/2) = 0`` there), where the
+    Gauss-Newton information ``1 + a^2 = 2`` is smaller than the curvature ``2 + 1.6 = 3.6``
+    (the residual term ``-e_2 d2f_2/da2 = 1.6``): Gauss-Newton's error shrinks by
+    ``1 - 3.6 / 2 = -0.8`` per iteration, the rate seen on filter-error updates from vehicle
+    values drawn 1-2 prior sd off."""
+    from ffad_opt.identify.core.information import LinearisationPoint
+
+    Z = np.array([[2.6], [-1.1]])
+
+    def sens(theta):
+        a = float(theta[0])
+        return np.array([[a], [0.5 * a * a]]), np.array([[[1.0]], [[a]]])
+
+    return LinearisationPoint(("a",), np.array([0.5]), Z, np.array([1.0]), (2,), sens, "oem")
+
+
+def test_gauss_newton_extrapolates_a_steadily_overshooting_iteration(monkeypatch):
+    """Oracle: the analytic minimum ``a = 1`` (:func:`_overshooting_point`).  With the Aitken
+    extrapolation of the step series the update converges in at most 10 iterations and lands
+    within 5e-4 of it (the stop rule, 1e-4 posterior sd = 4.5e-5, times the 1 / (1 - 0.8) a
+    linear iteration's error exceeds its last step by); plain Gauss-Newton (the extrapolation
+    switched off) needs more than 30 iterations at -0.8 per iteration."""
+    from ffad_opt.identify.core import prior_update
+
+    fit = prior_update.gauss_newton_with_priors(_overshooting_point(), [], [], curvature="gauss-newton",
+                                                colour_corrected=False)
+    assert fit.converged and fit.iterations <= 10 and abs(fit.theta[0] - 1.0) < 5e-4, (fit.iterations, fit.theta)
+    monkeypatch.setattr(prior_update, "_extrapolation", lambda u, prev: 1.0)
+    plain = prior_update.gauss_newton_with_priors(_overshooting_point(), [], [], curvature="gauss-newton",
+                                                  colour_corrected=False)
+    assert plain.iterations > 30 and abs(plain.theta[0] - 1.0) < 5e-4, plain.iterations
+
+
+def test_filter_error_update_reidentifies_when_the_noise_cannot_be_adopted(wing_case, monkeypatch):
+    """When the re-estimated innovation variances give no filter by rescaling the process noise
+    (seen from vehicle values drawn 1-2 prior sd off), the update identifies the free
+    parameters again at the updated vehicle values and goes on from there, and says so.  Oracle:
+    the same fixed point as the usual rounds (the maximum a posteriori with the noise
+    covariance concentrated does not depend on how the rounds reach it): every updated value
+    within 0.05 posterior sd of the rounds' (their stop rule: noise variances settled to 0.1 %),
+    where the vehicle values are up to 30 posterior sd away.  The adoption is forced to fail by
+    making ``Relaxation.compensate`` keep the old noise covariance, what it does when the new
+    one has no sampled filter."""
+    from ffad_opt.identify.core.consider import considered_names
+    from ffad_opt.identify.core.prior_update import update_considered
+    from ffad_opt.identify.methods.filter_error.relaxation import Relaxation
+    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
+
+    spec, truth, logs, base, sims, _ = wing_case
+    res = identify_ffad_logs(logs, base, free=FREE, simulators=sims, method="fem")
+    cons = considered_names(base, FREE)
+    usual = update_considered(res, logs, base, FREE, cons, {"method": "fem"}, sims)
+    assert usual.converged and not any("identifying the free parameters again" in n for n in usual.notes)
+
+    def refuse(self, theta, r):
+        return np.asarray(theta, float)   # R kept: "no finite filter run for the new R"
+
+    monkeypatch.setattr(Relaxation, "compensate", refuse)
+    again = update_considered(res, logs, base, FREE, cons, {"method": "fem"}, sims)
+    assert again.converged, again.notes
+    assert any("identifying the free parameters again" in n for n in again.notes), again.notes
+    post = np.sqrt(np.diag(usual.covariance["cramer-rao"]))
+    z = np.abs(again.values - usual.values) / post
+    assert np.max(z) < 0.05, dict(zip(usual.names, np.round(z, 3)))
+    assert np.max(np.abs(usual.values - usual.start) / post) > 5.0

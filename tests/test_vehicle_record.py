@@ -216,6 +216,10 @@ def test_envelope_predicts_with_the_vehicle_it_identified_and_records_it(capsys,
     est = df["steps"][0]["estimates"]
     bff = df["steps"][0]["prediction"]["eta1"]["speed_ktas"]
     assert "considered_update" not in df["steps"][0]
+    # each step says how its considered parameters entered (held fixed: D's linearisation;
+    # output error: the observed tangent)
+    assert df["steps"][0]["considered_effect"] == {"mode": "fixed", "linearisation": "observed"}
+    assert d["steps"][0]["considered_effect"] == {"mode": "update"}
     assert bff == pytest.approx(_bff_ktas(load_vehicle(ids["edited"]).with_params(est)), abs=1e-9)
     assert abs(bff - _bff_ktas(load_vehicle("ffad").with_params(est))) > 1.0
     rec = d["vehicle_record"]

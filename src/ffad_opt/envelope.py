@@ -128,6 +128,11 @@ class StepPrediction:
     #: prediction's vehicle is the start vehicle with ``estimates`` and these
     #: (``{values, prior_sd, posterior_sd, iterations, converged}``); None otherwise
     considered_update: dict | None = None
+    #: how the considered parameters entered this step's intervals: ``{mode, ...}`` with
+    #: ``mode`` the one used (``"update"``, or ``"fixed"`` also when an update failed) and, held
+    #: fixed, the linearisation of ``D`` (``linearisation``, ``noise_variance_factor``); None
+    #: without considered parameters
+    considered_effect: dict | None = None
 
     @property
     def adequate(self) -> bool | None:
@@ -144,6 +149,8 @@ class StepPrediction:
             d["structure"] = self.structure.as_dict()
         if self.considered_update is not None:
             d["considered_update"] = self.considered_update
+        if self.considered_effect is not None:
+            d["considered_effect"] = self.considered_effect
         return d
 
 
@@ -611,7 +618,7 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
                                     bool(r.converged), pts, _classical(tests[:k], float(altitude_ft), classical_from),
                                     tests[:k], time.perf_counter() - t1, vd, structure=choices[k - 1],
                                     considered_update=_update_record(cs) if consider and step_mode == "update"
-                                    else None))
+                                    else None, considered_effect=_effect_record(cs, step_mode)))
     _, dres = _boundary(vehicle, float(altitude_ft), speed_range_kt)
     notes += [f"default model: {r.describe()}" for r in dres.range_limits]
     default = {}
@@ -640,6 +647,18 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
                                           "source": vehicle.prior_sources.get(c, "")} for c in considered},
                           structure=choices[-1], classical_from=classical_from if modal_estimates else None,
                           consider_mode=consider_mode)
+
+
+def _effect_record(effect, mode: str) -> dict | None:
+    """What a step records of how its considered parameters entered (:class:`StepPrediction`
+    ``considered_effect``): the mode used and, held fixed, what ``D`` is linearised at."""
+    if effect is None:
+        return None
+    d = {"mode": mode}
+    if mode == "fixed":
+        rec = effect.as_dict()
+        d.update({k: rec[k] for k in ("linearisation", "noise_variance_factor") if k in rec})
+    return d
 
 
 def _update_record(update) -> dict | None:

@@ -103,6 +103,27 @@ def _singular():
                                "free quantity the data do not determine); --no-consider or --consider-mode fixed")
 
 
+def _extrapolation(u, prev) -> float:
+    """The multiple of the Gauss-Newton step ``u`` (scaled by the posterior sd) tried first:
+    ``1 / (1 - c)`` when ``u`` is the step before, ``prev``, along nearly the same line
+    (|cosine| above 0.95) times a ratio ``c`` with 0.3 < |c| < 0.95, else 1.  Gauss-Newton on a
+    filter-error cost converges linearly along the direction its left-out residual curvature
+    spoils: seen, c = -0.81 (each step overshoots, the curvature there 1.8 times the
+    Gauss-Newton one) when vehicle values are drawn 1-2 prior sd off, 40 iterations without
+    converging; the steps then form a geometric series whose sum ``u / (1 - c)`` is the Aitken
+    extrapolation (the same device as the relaxation's of the
+    noise covariance, :meth:`~ffad_opt.identify.methods.filter_error.relaxation.Relaxation._accelerated`).
+    The trial is kept only when it lowers the cost."""
+    if prev is None:
+        return 1.0
+    pp = float(prev @ prev)
+    if pp <= 0.0:
+        return 1.0
+    c = float(u @ prev) / pp
+    cos = float(u @ prev) / max(math.sqrt(pp * float(u @ u)), 1e-300)
+    return 1.0 / (1.0 - c) if abs(cos) > 0.95 and 0.3 < abs(c) < 0.95 else 1.0
+
+
 def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequence[float],
                              prior_mean: Sequence[float] | None = None, max_iter: int = MAX_ITER,
                              tol: float = TOL, colour_corrected: bool = True,
@@ -148,6 +169,7 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
         return g
 
     post_sd = np.ones(n)
+    prev = None   # the step before (scaled by the posterior sd), for the extrapolation
     for it in range(1, max_iter + 1):
         A = M + np.diag(pinv)
         try:
@@ -160,15 +182,15 @@ def gauss_newton_with_priors(point, prior_index: Sequence[int], prior_sd: Sequen
         if big < tol:
             converged = True
             break
-        lam, accepted = 1.0, False
-        for _ in range(9):
+        jump, prev = _extrapolation(d / post_sd, prev), d / post_sd
+        accepted = False
+        for lam in ((jump,) if jump != 1.0 else ()) + tuple(0.5 ** k for k in range(9)):
             trial = np.clip(theta + lam * d, lower, upper)
             ev = evaluate_point(point, trial)
             Jt = np.inf if ev is None else _cost(ev[2], point.w, trial, idx, mean, sd)
             if Jt <= J + 1e-12 * abs(J):
                 theta, (M, G, E, dY), J, accepted = trial, ev, Jt, True
                 break
-            lam *= 0.5
         if not accepted:
             break   # no step lowers the cost: unconverged (said by the caller)
     g = gradient(theta, G)
@@ -339,6 +361,35 @@ R_TOL = 1e-3
 """The rounds stop when no noise variance changes by more than this fraction."""
 
 
+def _reidentified_point(logs, vehicle, free, considered, values, identify_options, simulators, names):
+    """Filter error, when the innovation variances of an updated point give no filter by
+    rescaling the process noise (:meth:`~ffad_opt.identify.methods.filter_error.relaxation.Relaxation.compensate`;
+    seen when vehicle values drawn 1-2 prior sd off let the update lower some innovation
+    variances by half or more): the free parameters identified again (the engine's relaxation
+    finds the noise covariance and process noise that belong together) with the considered
+    parameters at their updated ``values``, and the joint problem's point there; the update's
+    next round starts from it.  None when that identification fails or its point has other
+    quantities."""
+    from ffad_opt.errors import IdentificationError
+
+    from ..models.aeroelastic.problem import identify_ffad_logs
+    from .consider import joint_point
+
+    veh = vehicle.with_params({c: float(values[c]) for c in considered}, note="updated by the data")
+    start = {f: float(values[f]) for f in free if f in values}
+    try:
+        again = identify_ffad_logs(logs, veh, free=tuple(free), simulators=simulators, start=start,
+                                   **dict(identify_options or {}))
+        at, opts = joint_point(again, veh, considered, identify_options)
+        res = again.result
+        R = np.diag(np.asarray(res.R, float)).copy() if np.ndim(res.R) == 2 else np.asarray(res.R, float).copy()
+        point = identify_ffad_logs(logs, veh, free=tuple(free) + tuple(considered), simulators=simulators,
+                                   information_at=at, information_R=R, information_point=True, **opts)
+    except IdentificationError:
+        return None
+    return point if list(point.names) == list(names) else None
+
+
 def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Sequence[str],
                       identify_options: Mapping | None = None, simulators: dict | None = None
                       ) -> PriorUpdate | None:
@@ -362,7 +413,7 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
     R = np.diag(np.asarray(res.R, float)).copy() if np.ndim(res.R) == 2 else np.asarray(res.R, float).copy()
     from ffad_opt.errors import IdentificationError
 
-    iterations, steps, fit = 0, (), None
+    iterations, steps, fit, reidentified = 0, (), None, 0
     notes: list = []
     rounds_ok, change = True, np.inf
     point = identify_ffad_logs(logs, vehicle, free=free + considered, simulators=simulators,
@@ -403,14 +454,23 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
                 if not np.allclose(r_set, r_old, rtol=1e-12, atol=0.0):
                     break
             if np.allclose(r_set, r_old, rtol=1e-12, atol=0.0):
-                notes.append("the re-estimated noise covariance gives no filter at the updated point: the update "
-                             "with the previous noise covariance is kept")
-                break
+                again = _reidentified_point(logs, vehicle, free, considered, dict(zip(names, fit.theta)),
+                                            identify_options, simulators, names) if reidentified < R_ROUNDS else None
+                if again is None:
+                    notes.append("the re-estimated noise covariance gives no filter at the updated point: the update "
+                                 "with the previous noise covariance is kept")
+                    break
+                point, reidentified = again, reidentified + 1
+                continue
             point = replace(point, theta=np.asarray(theta2, float), w=1.0 / r_set, noise_w=1.0 / r_set)
         else:
             point = replace(point, theta=fit.theta, w=ow / r_new, noise_w=1.0 / r_new)
     if rounds_ok and change >= R_TOL and not notes:
         notes.append(f"the noise covariance still changed by {100 * change:.2g} % in the last of {R_ROUNDS} rounds")
+    if reidentified:
+        notes.append(f"the noise covariance re-estimated by identifying the free parameters again at the updated "
+                     f"vehicle values ({reidentified} time{'s' if reidentified > 1 else ''}: adopting it by rescaling "
+                     "the process noise gave no filter)")
     fit = replace(fit, iterations=iterations, steps=steps, converged=bool(fit.converged and rounds_ok))
     if fit.held is not None and np.any(fit.held):
         notes.append("held at a bound: " + ", ".join(n for n, h in zip(names, fit.held) if h))
