@@ -202,6 +202,10 @@ def _update_mc(args, spec, logs, base, opts, sims, ident, cons, t0) -> int:
             failed.append(j + 1)
             print(f"  draw {j + 1:>3}: update failed ({e})", flush=True)
             continue
+        if not uj.converged:   # the tool does not use it either: the step falls back to the consider covariance
+            failed.append(j + 1)
+            print(f"  draw {j + 1:>3}: update not converged ({'; '.join(uj.notes)}): left out", flush=True)
+            continue
         v, _ = resolve_points(prob, np.asarray(uj.values, float)[None, :])
         V.append(float(v[0, 0]) * FPS_TO_KT)
         L.append(float(gain @ (c - c0)))
@@ -223,7 +227,8 @@ def _update_mc(args, spec, logs, base, opts, sims, ident, cons, t0) -> int:
           "terms: " + ", ".join(f"{c['name']} {100 * c['fraction_of_total']:.1f} %"
                                 for c in p["variance"]["largest_considered"][:3]))
     if failed:
-        print(f"update failed in {len(failed)} of {args.draws} draws ({', '.join(map(str, failed))}): left out")
+        print(f"update failed or not converged in {len(failed)} of {args.draws} draws ({', '.join(map(str, failed))}): "
+              "left out (the tool holds the considered parameters fixed there, and says so)")
     print(f"Monte Carlo ({len(V)} draws of the vehicle values, re-identified and updated): sd {np.std(V, ddof=1):.5f} kt, "
           f"mean shift {np.mean(V) - p['speed_ktas']:+.5f} kt; rms of (V - linear) "
           f"{np.sqrt(np.mean((V - p['speed_ktas'] - L) ** 2)):.5f} kt")

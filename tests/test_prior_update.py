@@ -242,23 +242,26 @@ def test_update_of_a_calm_filter_error_fit_holds_the_gust_at_its_bound(wing_case
         assert abs(pu.values[j] - truth.params[c]) < 3 * post and abs(pu.start[j] - truth.params[c]) > 10 * post
 
 
-def test_auto_mode_updates_for_output_error_and_holds_for_filter_error(wing_case):
-    """``auto`` (the default): the update for output error; for filter error the consider
-    covariance, because the update's prior part is not verified for filter error yet (its
-    Monte Carlo over the prior means, docs/flutter-prediction.md); ``update`` asks for it."""
+def test_auto_mode_updates_and_holds_the_considered_parameters_fixed_when_a_delay_is_free(wing_case):
+    """``auto`` (the default) updates, for output error and for filter error (the prior part
+    checked by its Monte Carlo over the prior means, docs/flutter-prediction.md "Which mode
+    when"), and holds the considered parameters fixed when a delay is free (the update's joint
+    problem with the delays' Pade states takes tens of minutes per step); the explicit modes
+    are what they say."""
     from ffad_opt.envelope import considered_effect, resolve_consider_mode
     from ffad_opt.identify.core.consider import ConsiderSensitivity, considered_names
     from ffad_opt.identify.core.prior_update import PriorUpdate
-    from ffad_opt.identify.models.aeroelastic.problem import identify_ffad_logs
 
-    assert [resolve_consider_mode("auto", m) for m in ("oem", None, "fem")] == ["update", "update", "fixed"]
-    assert resolve_consider_mode("update", "fem") == "update" and resolve_consider_mode("fixed", "oem") == "fixed"
+    assert [resolve_consider_mode("auto", m) for m in ("oem", None, "fem")] == ["update"] * 3
+    assert resolve_consider_mode("auto", "fem", ("zeta1", "output_delay_s")) == "fixed"
+    assert resolve_consider_mode("auto", "oem", ("input_delay_delta_mid_s",)) == "fixed"
+    assert resolve_consider_mode("auto", "fem", ("zeta1", "servo_tau_s", "sensor_filter_hz")) == "update"
+    assert resolve_consider_mode("update", "fem", ("output_delay_s",)) == "update"
+    assert resolve_consider_mode("fixed", "oem") == "fixed"
     spec, truth, logs, base, sims, res = wing_case
     cons = considered_names(base, FREE)
     assert isinstance(considered_effect(res, logs, base, FREE, cons, {}, sims), PriorUpdate)
-    fem = identify_ffad_logs(logs, base, free=FREE, simulators=sims, method="fem")
-    assert isinstance(considered_effect(fem, logs, base, FREE, cons, {"method": "fem"}, sims), ConsiderSensitivity)
-    assert isinstance(considered_effect(fem, logs, base, FREE, cons, {"method": "fem"}, sims, "update"), PriorUpdate)
+    assert isinstance(considered_effect(res, logs, base, FREE, cons, {}, sims, "fixed"), ConsiderSensitivity)
 
 
 def _overshooting_point():
@@ -315,7 +318,7 @@ def test_filter_error_update_reidentifies_when_the_noise_cannot_be_adopted(wing_
     res = identify_ffad_logs(logs, base, free=FREE, simulators=sims, method="fem")
     cons = considered_names(base, FREE)
     usual = update_considered(res, logs, base, FREE, cons, {"method": "fem"}, sims)
-    assert usual.converged and not any("identifying the free parameters again" in n for n in usual.notes)
+    assert usual.converged and not any("identified again at the updated vehicle values" in n for n in usual.notes)
 
     def refuse(self, theta, r):
         return np.asarray(theta, float)   # R kept: "no finite filter run for the new R"
@@ -323,7 +326,7 @@ def test_filter_error_update_reidentifies_when_the_noise_cannot_be_adopted(wing_
     monkeypatch.setattr(Relaxation, "compensate", refuse)
     again = update_considered(res, logs, base, FREE, cons, {"method": "fem"}, sims)
     assert again.converged, again.notes
-    assert any("identifying the free parameters again" in n for n in again.notes), again.notes
+    assert any("identified again at the updated vehicle values" in n for n in again.notes), again.notes
     post = np.sqrt(np.diag(usual.covariance["cramer-rao"]))
     z = np.abs(again.values - usual.values) / post
     assert np.max(z) < 0.05, dict(zip(usual.names, np.round(z, 3)))

@@ -516,7 +516,8 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
     if not free:
         raise InputError("no free parameters (--free)")
     considered = considered_names(vehicle, free) if consider else ()
-    consider_mode = resolve_consider_mode(consider_mode, opts.get("method"))
+    requested_mode = consider_mode
+    consider_mode = resolve_consider_mode(consider_mode, opts.get("method"), free)
     n = len(logs)
     total = 2 * n - 1
     done = 0
@@ -585,10 +586,13 @@ def envelope(logs, vehicle, free: Sequence[str], *, altitude_ft: float | None = 
             notes.extend(nt for nt in ident.notes if nt.startswith(UNCOMMON_NOTE))
         step_notes: list = []
         cs = None
-        step_mode = consider_mode
+        step_mode = resolve_consider_mode(requested_mode, opts.get("method"), free + chosen_at[k - 1])
         if consider and considered:
             cs, why = None, None
-            if consider_mode == "update":
+            if step_mode != consider_mode:   # auto, and the structure choice freed a delay in this step
+                step_notes.append("the considered parameters held at the vehicle values (consider covariance) in this "
+                                  "step: a delay is free (--consider-mode update to update them anyway)")
+            if step_mode == "update":
                 try:
                     cs = considered_effect(ident, logs[:k], vehicle, free + chosen_at[k - 1], considered, opts,
                                            sims, "update")
@@ -687,18 +691,22 @@ default, :func:`resolve_consider_mode`) updates them for output error and holds 
 filter error."""
 
 
-def resolve_consider_mode(mode: str, method: str | None) -> str:
-    """``"update"`` or ``"fixed"`` for ``mode`` (:data:`CONSIDER_MODES`) and the
-    identification ``method``: ``"auto"`` updates for output error and holds the considered
-    parameters fixed for filter error.  The filter error's second-mode damping bias that first
-    kept it fixed is gone (one sensor noise for the logs; the update's intervals cover 18 of 20
-    true-model campaigns, docs/flutter-prediction.md), but the update's prior part is not yet
-    verified for filter error: in the Monte Carlo over the prior means some updates do not
-    converge from vehicle values drawn far off, and some follow the linear response poorly
-    where the sampled filter cannot adopt the re-estimated noise covariance."""
+def resolve_consider_mode(mode: str, method: str | None, free: Sequence[str] = ()) -> str:
+    """``"update"`` or ``"fixed"`` for ``mode`` (:data:`CONSIDER_MODES`), the identification
+    ``method`` and the ``free`` names: ``"auto"`` updates, for output error and for filter error
+    (its prior part checked by ``bench/consider_mc.py --mode update``, its intervals by
+    ``bench/model_form.py``; docs/flutter-prediction.md "Which mode when"), except when a
+    delay is free (``input_delay*``/``output_delay*``): its Pade states on every delayed signal
+    make the joint problem of the update (the free and all considered parameters, its observed
+    Hessian 2n sensitivity runs) take tens of minutes per step, so ``auto`` holds the
+    considered parameters fixed there (``"update"`` asks for it)."""
     if mode == "auto":
-        return "update" if (method or "oem") == "oem" else "fixed"
+        return "fixed" if any(_is_delay(f) for f in free) else "update"
     return mode
+
+
+def _is_delay(name: str) -> bool:
+    return str(name).startswith(("input_delay", "output_delay"))
 
 
 def considered_effect(ident, logs, vehicle, free, considered, identify_options, simulators, mode: str = "auto"):
@@ -707,7 +715,7 @@ def considered_effect(ident, logs, vehicle, free, considered, identify_options, 
     :class:`~ffad_opt.identify.core.prior_update.PriorUpdate` or a
     :class:`~ffad_opt.identify.core.consider.ConsiderSensitivity` (what
     :func:`predict_flutter` takes as ``consider``); None without considered parameters."""
-    mode = resolve_consider_mode(mode, dict(identify_options or {}).get("method"))
+    mode = resolve_consider_mode(mode, dict(identify_options or {}).get("method"), free)
     if mode == "update":
         from ffad_opt.identify.core.prior_update import update_considered
 

@@ -40,7 +40,7 @@ def add_arguments(p) -> None:
     p.add_argument("--consider-mode", choices=("auto", "update", "fixed"), default="auto",
                    help="how the parameters with a prior enter: estimated with the free ones, the prior as a "
                         "pseudo-measurement (update), or held at the vehicle values with Schmidt's consider "
-                        "covariance (fixed); auto (default): update with output error, fixed with filter error; "
+                        "covariance (fixed); auto (default): update, fixed when a delay is free; "
                         "docs/flutter-prediction.md")
     p.add_argument("--json", action="store_true", help="print the result as JSON on stdout")
     p.add_argument("--plot", metavar="DIR", default=None,

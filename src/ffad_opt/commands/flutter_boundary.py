@@ -61,8 +61,7 @@ def add_arguments(parser) -> None:
     ident.add_argument("--consider-mode", choices=("auto", "update", "fixed"), default=None,
                        help="with the ID file's prior_update (identify --consider): predict from the joint estimate "
                             "with the considered parameters updated by the data (update) or hold them fixed with "
-                            "Schmidt's consider covariance (fixed); auto (default): update for an output-error file, "
-                            "fixed for filter error")
+                            "Schmidt's consider covariance (fixed); auto (default): update, fixed when a delay is free")
     ident.add_argument("--accept-long-run", action="store_true",
                        help="run a Monte Carlo estimated above 1 h or 2 GB (refused otherwise)")
     ident.add_argument("--seed", type=int, default=0, help="seed of the Monte Carlo draws (default: 0)")
@@ -240,7 +239,7 @@ def run(args) -> int:
         id_vehicle, id_check = read_identified_vehicle(args.identified, base, args.vehicle)
         from ffad_opt.envelope import resolve_consider_mode
 
-        mode = resolve_consider_mode(args.consider_mode or "auto", ident.method)
+        mode = resolve_consider_mode(args.consider_mode or "auto", ident.method, ident.names)
         if not args.no_consider and mode == "update":
             from ffad_opt.flutter.uncertainty import updated_identified
 

@@ -434,6 +434,15 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
             break
         fit = new
         iterations, steps = iterations + fit.iterations, steps + fit.steps
+        if not fit.converged and point.relax is not None and reidentified < R_ROUNDS:
+            # filter error stalled (no step lowers the cost: the filter runs out next to the
+            # point, seen from vehicle values drawn 2 prior sd off): go on from the free
+            # parameters identified again at the values reached
+            again = _reidentified_point(logs, vehicle, free, considered, dict(zip(names, fit.theta)),
+                                        identify_options, simulators, names)
+            if again is not None:
+                point, reidentified = again, reidentified + 1
+                continue
         if not fit.converged:
             rounds_ok = False
             notes.append(f"Gauss-Newton did not converge in {fit.iterations} iterations (last step "
@@ -465,12 +474,16 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
             point = replace(point, theta=np.asarray(theta2, float), w=1.0 / r_set, noise_w=1.0 / r_set)
         else:
             point = replace(point, theta=fit.theta, w=ow / r_new, noise_w=1.0 / r_new)
+    if not fit.converged and rounds_ok:   # the last round was a stalled one, re-identified
+        rounds_ok = False
+        notes.append(f"Gauss-Newton did not converge in {fit.iterations} iterations (last step "
+                     f"{fit.steps[-1] if fit.steps else float('nan'):.2g} posterior sd)")
     if rounds_ok and change >= R_TOL and not notes:
         notes.append(f"the noise covariance still changed by {100 * change:.2g} % in the last of {R_ROUNDS} rounds")
     if reidentified:
-        notes.append(f"the noise covariance re-estimated by identifying the free parameters again at the updated "
-                     f"vehicle values ({reidentified} time{'s' if reidentified > 1 else ''}: adopting it by rescaling "
-                     "the process noise gave no filter)")
+        notes.append(f"the free parameters identified again at the updated vehicle values ({reidentified} "
+                     f"time{'s' if reidentified > 1 else ''}: adopting the re-estimated noise covariance by rescaling "
+                     "the process noise gave no filter, or no step lowered the cost)")
     fit = replace(fit, iterations=iterations, steps=steps, converged=bool(fit.converged and rounds_ok))
     if fit.held is not None and np.any(fit.held):
         notes.append("held at a bound: " + ", ".join(n for n, h in zip(names, fit.held) if h))
