@@ -288,13 +288,13 @@ def test_gauss_newton_extrapolates_a_steadily_overshooting_iteration(monkeypatch
     within 5e-4 of it (the stop rule, 1e-4 posterior sd = 4.5e-5, times the 1 / (1 - 0.8) a
     linear iteration's error exceeds its last step by); plain Gauss-Newton (the extrapolation
     switched off) needs more than 30 iterations at -0.8 per iteration."""
-    from ffad_opt.identify.core import prior_update
+    from ffad_opt.identify.core import map_estimate
 
-    fit = prior_update.gauss_newton_with_priors(_overshooting_point(), [], [], curvature="gauss-newton",
+    fit = map_estimate.gauss_newton_with_priors(_overshooting_point(), [], [], curvature="gauss-newton",
                                                 colour_corrected=False)
     assert fit.converged and fit.iterations <= 10 and abs(fit.theta[0] - 1.0) < 5e-4, (fit.iterations, fit.theta)
-    monkeypatch.setattr(prior_update, "_extrapolation", lambda u, prev: 1.0)
-    plain = prior_update.gauss_newton_with_priors(_overshooting_point(), [], [], curvature="gauss-newton",
+    monkeypatch.setattr(map_estimate, "_extrapolation", lambda u, prev: 1.0)
+    plain = map_estimate.gauss_newton_with_priors(_overshooting_point(), [], [], curvature="gauss-newton",
                                                   colour_corrected=False)
     assert plain.iterations > 30 and abs(plain.theta[0] - 1.0) < 5e-4, plain.iterations
 
