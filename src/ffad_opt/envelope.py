@@ -687,8 +687,8 @@ CONSIDER_MODES = ("auto", "update", "fixed")
 ``"update"`` estimates them with the free ones, their priors as pseudo-measurements
 (:mod:`ffad_opt.identify.core.prior_update`); ``"fixed"`` holds them at the vehicle values and
 adds Schmidt's consider covariance (:mod:`ffad_opt.identify.core.consider`); ``"auto"`` (the
-default, :func:`resolve_consider_mode`) updates them for output error and holds them for
-filter error."""
+default, :func:`resolve_consider_mode`) updates them, and holds them fixed when a delay is
+free."""
 
 
 def resolve_consider_mode(mode: str, method: str | None, free: Sequence[str] = ()) -> str:

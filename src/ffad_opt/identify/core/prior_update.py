@@ -211,21 +211,31 @@ def _reidentified_point(logs, vehicle, free, considered, values, identify_option
     from ffad_opt.errors import IdentificationError
 
     from ..models.aeroelastic.problem import identify_ffad_logs
-    from .consider import joint_point
 
     veh = vehicle.with_params({c: float(values[c]) for c in considered}, note="updated by the data")
     start = {f: float(values[f]) for f in free if f in values}
     try:
         again = identify_ffad_logs(logs, veh, free=tuple(free), simulators=simulators, start=start,
                                    **dict(identify_options or {}))
-        at, opts = joint_point(again, veh, considered, identify_options)
-        res = again.result
-        R = np.diag(np.asarray(res.R, float)).copy() if np.ndim(res.R) == 2 else np.asarray(res.R, float).copy()
-        point = identify_ffad_logs(logs, veh, free=tuple(free) + tuple(considered), simulators=simulators,
-                                   information_at=at, information_R=R, information_point=True, **opts)
+        point, _ = _joint_problem_point(again, logs, veh, free, considered, identify_options, simulators)
     except IdentificationError:
         return None
     return point if list(point.names) == list(names) else None
+
+
+def _joint_problem_point(ident, logs, vehicle, free, considered, identify_options, simulators):
+    """``(point, at)``: the joint problem (``free`` and ``considered`` estimated) frozen at the
+    estimates of ``ident`` with the considered parameters at their ``vehicle`` values (``at``,
+    every quantity by name) and ``ident``'s noise covariance."""
+    from ..models.aeroelastic.problem import identify_ffad_logs
+    from .consider import joint_point
+
+    at, opts = joint_point(ident, vehicle, considered, identify_options)
+    res = ident.result
+    R = np.diag(np.asarray(res.R, float)).copy() if np.ndim(res.R) == 2 else np.asarray(res.R, float).copy()
+    point = identify_ffad_logs(logs, vehicle, free=tuple(free) + tuple(considered), simulators=simulators,
+                               information_at=at, information_R=R, information_point=True, **opts)
+    return point, at
 
 
 def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Sequence[str],
@@ -236,26 +246,19 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
     ``logs`` with ``free`` and the ``identify_options`` it was made with) for the
     ``considered`` parameters (priors ``vehicle.priors``, means their ``vehicle`` values); None
     when there are none."""
-    from ..models.aeroelastic.problem import identify_ffad_logs
-    from .consider import joint_point
-
     considered = tuple(considered)
     if not considered:
         return None
     free = tuple(free)
-    res = ident.result
-    at, opts = joint_point(ident, vehicle, considered, identify_options)
     pri = dict(vehicle.priors)
     sd = np.array([float(pri[c]) for c in considered])
     mean = np.array([float(vehicle.params[c]) for c in considered])
-    R = np.diag(np.asarray(res.R, float)).copy() if np.ndim(res.R) == 2 else np.asarray(res.R, float).copy()
     from ffad_opt.errors import IdentificationError
 
     iterations, steps, fit, reidentified = 0, (), None, 0
     notes: list = []
-    rounds_ok, change = True, np.inf
-    point = identify_ffad_logs(logs, vehicle, free=free + considered, simulators=simulators,
-                               information_at=at, information_R=R, information_point=True, **opts)
+    change = np.inf
+    point, at = _joint_problem_point(ident, logs, vehicle, free, considered, identify_options, simulators)
     names = list(point.names)
     ic = [names.index(c) for c in considered]
     ow = np.ones(point.Z.shape[1]) if point.output_weights is None else np.asarray(point.output_weights, float)
@@ -284,10 +287,7 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
                 point, reidentified = again, reidentified + 1
                 continue
         if not fit.converged:
-            rounds_ok = False
-            notes.append(f"Gauss-Newton did not converge in {fit.iterations} iterations (last step "
-                         f"{fit.steps[-1] if fit.steps else float('nan'):.2g} posterior sd)")
-            break
+            break   # said after the rounds
         # the noise covariance at the updated point (the residual or innovation variances): the
         # answer then does not depend on the fit with the considered parameters at their means
         E = gp.information(fit.theta)[2]
@@ -316,17 +316,16 @@ def update_considered(ident, logs, vehicle, free: Sequence[str], considered: Seq
             point = replace(point, theta=np.asarray(theta2, float), w=1.0 / r_set, noise_w=1.0 / r_set)
         else:
             point = replace(point, theta=fit.theta, w=ow / r_new, noise_w=1.0 / r_new)
-    if not fit.converged and rounds_ok:   # the last round was a stalled one, re-identified
-        rounds_ok = False
+    if not fit.converged:   # a round that stalled, or the last one re-identified after a stall
         notes.append(f"Gauss-Newton did not converge in {fit.iterations} iterations (last step "
                      f"{fit.steps[-1] if fit.steps else float('nan'):.2g} posterior sd)")
-    if rounds_ok and change >= R_TOL and not notes:
+    if fit.converged and change >= R_TOL and not notes:
         notes.append(f"the noise covariance still changed by {100 * change:.2g} % in the last of {R_ROUNDS} rounds")
     if reidentified:
         notes.append(f"the free parameters identified again at the updated vehicle values ({reidentified} "
                      f"time{'s' if reidentified > 1 else ''}: adopting the re-estimated noise covariance by rescaling "
                      "the process noise gave no filter, or no step lowered the cost)")
-    fit = replace(fit, iterations=iterations, steps=steps, converged=bool(fit.converged and rounds_ok))
+    fit = replace(fit, iterations=iterations, steps=steps, converged=bool(fit.converged))
     if fit.held is not None and np.any(fit.held):
         notes.append("held at a bound: " + ", ".join(n for n, h in zip(names, fit.held) if h))
     vfree = tuple(f for f in free if f in vehicle.params)   # timing elements are not flutter parameters
